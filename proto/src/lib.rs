@@ -1,0 +1,45 @@
+//! deckwatch's contracts between programs: the files a camera node, the
+//! simulator and the aggregator read and write.
+//!
+//! Every format carries a `format` name and a `version` string
+//! `"MAJOR.MINOR"`. A reader accepts any minor version of the major version it
+//! knows and rejects other majors with [`ProtoError::Version`]. Every error
+//! names the file (and, where there is one, the line and the field) it is
+//! about, so a field engineer can fix the file without reading code.
+//!
+//! # Conventions used everywhere
+//!
+//! - **World (FE) frame**: metres; X along the bridge from the west entrance
+//!   (east positive), Y across it from mid-width (north positive), Z up from
+//!   the deck surface. Right-handed.
+//! - **Pixels**: OpenCV's convention: `u` to the right, `v` down, the centre of
+//!   the top-left pixel is `(0, 0)`, so an image of width `W` spans
+//!   `u ∈ [-0.5, W - 0.5]`.
+//! - **Camera frame**: OpenCV's: x right, y down, z forward (the optical axis).
+//! - **Time**: GPS-disciplined UTC in integer nanoseconds since the Unix epoch;
+//!   a camera's own capture clock in integer nanoseconds of its own epoch.
+//!
+//! # Layout
+//!
+//! - [`camera`]: the camera config (TOML): intrinsics, distortion, nominal
+//!   pose, landmarks; and its validation.
+//! - [`stream`]: the recorded-stream directory: manifest, H.264 Annex-B
+//!   video, `rpicam-vid`-style timestamp file, per-frame index.
+//! - [`truth`]: ground truth of tire contact points: the long table, the
+//!   thesis's 12-column table, and the per-camera pixel table.
+//! - [`version`]: format versions.
+//! - [`error`]: the error type, which names the file, line and field.
+
+pub mod camera;
+pub mod error;
+pub mod stream;
+pub mod truth;
+pub mod version;
+
+mod csvio;
+
+pub use camera::{CameraConfig, Distortion, Intrinsics, Landmark, Pose};
+pub use error::ProtoError;
+pub use stream::{ClockSource, IndexRecord, StreamManifest, SyncState};
+pub use truth::{Axle12, PixelTruthRecord, Side, TruthRecord, VehicleClass};
+pub use version::Version;
