@@ -1,3 +1,5 @@
+#![allow(clippy::unwrap_used)]
+
 //! Round trips of every format, and the errors bad files must give.
 
 use std::fs;
