@@ -362,7 +362,7 @@ pub fn write_scene(job: &LabelJob, index: u64) -> Result<LabelStats> {
         stats.vehicles += 1;
         lines.push(label_line(
             scene.vehicles[v].0.class.index(),
-            &spans.polygon(0.7),
+            &spans.polygon(1.0),
             (0, 0),
             (w, h),
         ));
@@ -396,7 +396,7 @@ pub fn write_scene(job: &LabelJob, index: u64) -> Result<LabelStats> {
         let tire_lines: Vec<String> = tires
             .iter()
             .filter(|s| s.area >= MIN_TIRE_PIXELS)
-            .map(|s| label_line(0, &s.polygon(0.5), (win.0, win.1), (cw, ch)))
+            .map(|s| label_line(0, &s.polygon(0.8), (win.0, win.1), (cw, ch)))
             .collect();
         let mut crop = Vec::with_capacity(cw * ch * 3);
         for row in win.1..=win.3 {

@@ -141,9 +141,11 @@ impl VehicleSpec {
             outer_half_track: 0.88,
             axles: vec![axle(0.85), axle(3.55)],
             parts: vec![
-                part(l, 0.0, 4.5, 0.9, 0.28, 0.85, Paint::Primary),
-                part(l, 1.3, 3.5, 0.78, 0.85, 1.38, Paint::Glass),
-                part(l, 1.4, 3.4, 0.8, 1.38, 1.45, Paint::Primary),
+                // The body stands 2 cm inside the tires' outer faces, as a
+                // wheel arch does, so the tires show from the side.
+                part(l, 0.0, 4.5, 0.86, 0.28, 0.85, Paint::Primary),
+                part(l, 1.3, 3.5, 0.76, 0.85, 1.38, Paint::Glass),
+                part(l, 1.4, 3.4, 0.78, 1.38, 1.45, Paint::Primary),
             ],
         }
     }

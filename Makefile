@@ -1,0 +1,19 @@
+# The two commands of the README. Each installs what it needs first.
+
+DEMO_OUT ?= out/demo-t07
+
+.PHONY: demo test deps
+
+deps:
+	@bash deploy/install-deps.sh
+
+# The main job: render Table 5.1 scenario t07 (80 km/h eastward) on cameras
+# 4 and 6 with ground truth, and print where the output is.
+demo: deps
+	cargo run --release -p deckwatch-sim -- render --scenario t07 --cameras 4,6 --png-every 30 --out $(DEMO_OUT)
+
+# Every test, plus the formatting and lint gates.
+test: deps
+	cargo fmt --all -- --check
+	cargo clippy --workspace --all-targets --locked -- -D warnings
+	cargo test --workspace --locked
