@@ -20,7 +20,7 @@ use std::sync::Mutex;
 
 use anyhow::{Context, Result};
 use openh264::encoder::{
-    BitRate, Encoder, EncoderConfig, FrameRate, IntraFramePeriod, RateControlMode,
+    BitRate, Encoder, EncoderConfig, FrameRate, IntraFramePeriod, QpRange, RateControlMode,
 };
 use openh264::formats::{RgbSliceU8, YUVBuffer};
 use openh264::OpenH264API;
@@ -62,13 +62,18 @@ pub struct RenderJob {
 /// deck beside it, is within a few centimetres).
 pub const VISIBLE_DEPTH_TOLERANCE_M: f64 = 0.10;
 
-/// H.264 settings shared by every stream the simulator writes: baseline-like,
-/// no B-frames, an intra frame every second, single-threaded (deterministic).
+/// H.264 settings shared by every stream the simulator writes: no B-frames,
+/// an intra frame every second, quality rate control held to QP 10–16
+/// (about 40 dB PSNR against the render, sensor noise and 4:2:0 chroma
+/// included; about 5 Mbit/s for `t07`), never skipping a frame, and
+/// single-threaded so that the bytes are deterministic. (OpenH264 warns that
+/// it cannot hold a bit rate without skipping frames: that is intended.)
 pub fn encoder(bitrate_bps: u32) -> Result<Encoder> {
     let cfg = EncoderConfig::new()
         .bitrate(BitRate::from_bps(bitrate_bps))
         .max_frame_rate(FrameRate::from_hz(CAMERA_FPS as f32))
         .rate_control_mode(RateControlMode::Quality)
+        .qp(QpRange::new(10, 16))
         .skip_frames(false)
         .intra_frame_period(IntraFramePeriod::from_num_frames(30))
         .num_threads(1);

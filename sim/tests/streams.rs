@@ -115,7 +115,7 @@ fn rendered_stream_is_a_valid_recorded_stream_with_consistent_truth() {
                 .sum::<f64>()
                 / img.rgb.len() as f64;
             let psnr = 10.0 * (255.0f64 * 255.0 / mse.max(1e-9)).log10();
-            assert!(psnr > 32.0, "{cam} frame {k}: PSNR {psnr:.1} dB");
+            assert!(psnr > 36.0, "{cam} frame {k}: PSNR {psnr:.1} dB");
         }
         // Pixel truth: visible points are inside the image, in front, and the
         // truck is in view of these cameras for a good part of the run.
