@@ -3,6 +3,9 @@
 //! Training data: files where ultralytics expects them, labels that match
 //! the pixels, the same bytes whatever the thread count.
 
+mod common;
+use common::tree;
+
 use std::fs;
 use std::path::Path;
 
@@ -20,27 +23,6 @@ fn job(out: &Path, threads: usize) -> LabelJob {
     }
 }
 
-fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                let name = p.strip_prefix(dir).unwrap().display().to_string();
-                // data.yaml holds the absolute path of its directory.
-                if !name.ends_with("data.yaml") {
-                    out.push((name, fs::read(&p).unwrap()));
-                }
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
 #[test]
 fn labels_are_complete_valid_and_deterministic() {
     let a = tempfile::tempdir().unwrap();
@@ -48,8 +30,8 @@ fn labels_are_complete_valid_and_deterministic() {
     let stats = write_labels(&job(a.path(), 1), &|| {}).unwrap();
     write_labels(&job(b.path(), 2), &|| {}).unwrap();
     assert_eq!(
-        tree(a.path()),
-        tree(b.path()),
+        tree(a.path(), &["data.yaml"]),
+        tree(b.path(), &["data.yaml"]),
         "output depends on the thread count"
     );
     assert_eq!(stats.scenes, 12);

@@ -3,6 +3,9 @@
 //! Rendered streams: byte-identical on re-render, readable as recorded
 //! streams, decodable H.264, and their pixel truth agrees with the pixels.
 
+mod common;
+use common::tree;
+
 use std::fs;
 use std::path::Path;
 
@@ -33,26 +36,6 @@ fn job(out: &Path, cameras: Vec<u32>, threads: usize) -> RenderJob {
     }
 }
 
-fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push((
-                    p.strip_prefix(dir).unwrap().display().to_string(),
-                    fs::read(&p).unwrap(),
-                ));
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
 fn decode_all(path: &Path) -> Vec<Vec<u8>> {
     let bytes = fs::read(path).unwrap();
     let mut dec = Decoder::new().unwrap();
@@ -74,7 +57,7 @@ fn t07_camera_4_renders_byte_identically_twice() {
     let b = tempfile::tempdir().unwrap();
     render_job(&job(a.path(), vec![4], 1), &|| {}).unwrap();
     render_job(&job(b.path(), vec![4], 2), &|| {}).unwrap();
-    let (fa, fb) = (files(a.path()), files(b.path()));
+    let (fa, fb) = (tree(a.path(), &[]), tree(b.path(), &[]));
     assert!(fa.iter().any(|(n, _)| n.ends_with("video.h264")));
     assert_eq!(fa.len(), fb.len());
     for ((na, da), (nb, db)) in fa.iter().zip(&fb) {
