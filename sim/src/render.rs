@@ -139,6 +139,11 @@ struct RowGeo {
     y: Vec<f32>,
     hx: Vec<f32>,
     hy: Vec<f32>,
+    /// ∂(x, y)/∂u and ∂(x, y)/∂v: the pixel's footprint as a parallelogram.
+    xu: Vec<f32>,
+    yu: Vec<f32>,
+    xv: Vec<f32>,
+    yv: Vec<f32>,
     tex: Vec<f32>,
 }
 
@@ -151,6 +156,10 @@ impl RowGeo {
             &mut self.y,
             &mut self.hx,
             &mut self.hy,
+            &mut self.xu,
+            &mut self.yu,
+            &mut self.xv,
+            &mut self.yv,
             &mut self.tex,
         ] {
             v.resize(w, 0.0);
@@ -169,6 +178,8 @@ impl RowGeo {
             &mut self.y[..n],
         );
         let (hx, hy) = (&mut self.hx[..n], &mut self.hy[..n]);
+        let (jxu, jyu) = (&mut self.xu[..n], &mut self.yu[..n]);
+        let (jxv, jyv) = (&mut self.xv[..n], &mut self.yv[..n]);
         for i in 0..n {
             let fi = i as f32;
             let (dx, dy, dz) = (ax + fi * du[0], ay + fi * du[1], az + fi * du[2]);
@@ -188,6 +199,10 @@ impl RowGeo {
             y[i] = yi;
             hx[i] = 0.5 * (xu.abs() + xv.abs()) + 1e-6;
             hy[i] = 0.5 * (yu.abs() + yv.abs()) + 1e-6;
+            jxu[i] = xu;
+            jyu[i] = yu;
+            jxv[i] = xv;
+            jyv[i] = yv;
         }
     }
 }
@@ -209,6 +224,27 @@ fn floor_i(x: f32) -> i64 {
     } else {
         i
     }
+}
+
+/// Share of a pixel's footprint — the parallelogram `(x, y) + a·(xu, yu) +
+/// b·(xv, yv)`, `a, b ∈ [−½, ½]` — inside the rectangle `[x0, x1] × [y0, y1]`,
+/// by 8×8 stratified samples: a box filter over the true pixel, so that an
+/// edge's rendered profile does not depend on its sub-pixel phase.
+#[inline]
+fn footprint_cover(f: &[f32; 6], x0: f32, x1: f32, y0: f32, y1: f32) -> f32 {
+    const S: [f32; 8] = [
+        -0.4375, -0.3125, -0.1875, -0.0625, 0.0625, 0.1875, 0.3125, 0.4375,
+    ];
+    let [x, y, xu, yu, xv, yv] = *f;
+    let mut n = 0u32;
+    for b in S {
+        let (rx, ry) = (x + b * xv, y + b * yv);
+        for a in S {
+            let (px, py) = (rx + a * xu, ry + a * yu);
+            n += u32::from(px >= x0 && px <= x1 && py >= y0 && py <= y1);
+        }
+    }
+    n as f32 / 64.0
 }
 
 /// Length of `[a0, a1] ∩ [c − h, c + h]` over `2h`: the share of a pixel
@@ -394,17 +430,31 @@ impl Renderer {
                 }
                 *id_px = ID_ROAD;
                 let (hx, hy) = (g.hx[i], g.hy[i]);
+                // Coverage of the markings: the box estimate over the
+                // footprint's bounding box decides inside / outside; pixels
+                // it calls partial are integrated over the true footprint.
+                let foot = [x, y, g.xu[i], g.yu[i], g.xv[i], g.yv[i]];
                 let mut c_div = 0.0;
                 if ya < div_out + hy {
-                    c_div = cover(div_in, div_out, y, hy) + cover(-div_out, -div_in, y, hy);
+                    for (a0, a1) in [(div_in, div_out), (-div_out, -div_in)] {
+                        let c = cover(a0, a1, y, hy);
+                        c_div += if c > 0.0 && c < 1.0 {
+                            footprint_cover(&foot, f32::NEG_INFINITY, f32::INFINITY, a0, a1)
+                        } else {
+                            c
+                        };
+                    }
                 }
                 let mut c_lm = 0.0;
                 if (ya - lm_y).abs() < lm_hy + hy {
                     let kx = (floor_i((x - lm_x0) / lm_dx + 0.5) as f32).clamp(0.0, lm_last);
                     let xc = lm_x0 + kx * lm_dx;
                     let yc = if y > 0.0 { lm_y } else { -lm_y };
-                    c_lm =
-                        cover(xc - lm_hx, xc + lm_hx, x, hx) * cover(yc - lm_hy, yc + lm_hy, y, hy);
+                    let (x0, x1, y0, y1) = (xc - lm_hx, xc + lm_hx, yc - lm_hy, yc + lm_hy);
+                    c_lm = cover(x0, x1, x, hx) * cover(y0, y1, y, hy);
+                    if c_lm > 0.0 && c_lm < 1.0 {
+                        c_lm = footprint_cover(&foot, x0, x1, y0, y1);
+                    }
                 }
                 let grey = if tex_amp > 0.0 { g.tex[i] } else { 0.0 };
                 if c_div == 0.0 && c_lm == 0.0 {

@@ -1,0 +1,300 @@
+#!/usr/bin/env python3
+"""Training recipe for deckwatch's two models, on simulator data, offline, on CPU.
+
+Steps (each can be run alone; `all` runs them in order):
+
+  dataset   deckwatch-sim labels -> WORK/data (seeded; checksum written)
+  train     ultralytics, from the yaml (no pretrained weights), resumable
+  val       ultralytics val on the held-out split -> metrics
+  export    ONNX -> models/vehicle-det.onnx, models/tire-seg.onnx
+  check     the ONNX models in onnxruntime on Table 5.1 test renders
+            (t07 cameras 4 and 6, t09 all cameras): recall of visible tires
+
+Everything writes under WORK (default: $DECKWATCH_TRAIN or ~/deckwatch-train),
+outside the repository; only the ONNX files and models/metrics.json are meant
+to be committed.
+"""
+
+import argparse
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+MODELS = REPO / "models"
+
+# Dataset: the "labels" domain of the simulator's RNG is disjoint from every
+# render domain, and scenes are random placements, never the Table 5.1
+# presets; this seed is additionally unused by any test or preset render.
+LABEL_SEED = 1001
+SCENES = 800
+WIDTH, HEIGHT = 1280, 720
+VAL_EVERY = 10
+
+VEHICLE = dict(name="vehicle-det", cfg="yolov8n.yaml", data="vehicles", imgsz=320, epochs=25, batch=16)
+TIRE = dict(name="tire-seg", cfg="yolov8n-seg.yaml", data="tires", imgsz=160, epochs=30, batch=16)
+SEED = 0
+
+
+def work_dir() -> Path:
+    return Path(os.environ.get("DECKWATCH_TRAIN", Path.home() / "deckwatch-train")).resolve()
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def offline_env() -> None:
+    w = work_dir()
+    for k, v in {
+        "YOLO_OFFLINE": "1",
+        "YOLO_AUTOINSTALL": "False",
+        "YOLO_CONFIG_DIR": str(w / "yolo-config"),
+        "MPLCONFIGDIR": str(w / "mpl-config"),
+        "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
+    }.items():
+        os.environ.setdefault(k, v)
+        Path(os.environ[k]).mkdir(parents=True, exist_ok=True) if k.endswith("_DIR") else None
+
+
+def sim_binary() -> Path:
+    subprocess.run(["cargo", "build", "--release", "-p", "deckwatch-sim"], cwd=REPO, check=True)
+    return REPO / "target" / "release" / "deckwatch-sim"
+
+
+def tree_checksum(root: Path) -> str:
+    """SHA-256 over (relative path, bytes) of every file, in path order,
+    leaving out data.yaml (it holds the absolute path of the data set)."""
+    h = hashlib.sha256()
+    for p in sorted(x for x in root.rglob("*") if x.is_file() and x.name != "data.yaml"):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(b"\0")
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def step_dataset(args) -> None:
+    data = work_dir() / "data"
+    if data.exists():
+        shutil.rmtree(data)
+    sim = sim_binary()
+    cmd = [str(sim), "labels", "--out", str(data), "--count", str(args.scenes), "--seed", str(LABEL_SEED),
+           "--width", str(WIDTH), "--height", str(HEIGHT), "--val-every", str(VAL_EVERY)]
+    log(" ".join(cmd))
+    subprocess.run(cmd, check=True)
+    digest = tree_checksum(data)
+    (work_dir() / "dataset.sha256").write_text(digest + "\n")
+    log(f"dataset checksum {digest}")
+
+
+def model_spec(which: str) -> dict:
+    return {"vehicle": VEHICLE, "tire": TIRE}[which]
+
+
+def run_dir(spec: dict) -> Path:
+    return work_dir() / "runs" / spec["name"]
+
+
+def step_train(args) -> None:
+    offline_env()
+    from ultralytics import YOLO
+
+    for which in args.models:
+        spec = model_spec(which)
+        last = run_dir(spec) / "weights" / "last.pt"
+        if last.exists() and not args.restart:
+            log(f"{spec['name']}: resuming from {last}")
+            YOLO(str(last)).train(resume=True)
+            continue
+        log(f"{spec['name']}: training {spec['cfg']} at {spec['imgsz']} px for {spec['epochs']} epochs")
+        model = YOLO(spec["cfg"])
+        model.train(
+            data=str(work_dir() / "data" / spec["data"] / "data.yaml"),
+            imgsz=spec["imgsz"], epochs=spec["epochs"], batch=spec["batch"],
+            device="cpu", workers=0, amp=False, pretrained=False, seed=SEED, deterministic=True,
+            project=str(work_dir() / "runs"), name=spec["name"], exist_ok=True,
+            plots=False, val=False, verbose=False,
+        )
+
+
+def step_val(args) -> None:
+    offline_env()
+    from ultralytics import YOLO
+
+    metrics_path = MODELS / "metrics.json"
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
+    for which in args.models:
+        spec = model_spec(which)
+        weights = run_dir(spec) / "weights" / "last.pt"
+        r = YOLO(str(weights)).val(
+            data=str(work_dir() / "data" / spec["data"] / "data.yaml"), imgsz=spec["imgsz"], batch=spec["batch"],
+            device="cpu", workers=0, split="val", plots=False, verbose=False,
+            project=str(work_dir() / "runs"), name=spec["name"] + "-val", exist_ok=True,
+        )
+        m = {"box": {"P": r.box.mp, "R": r.box.mr, "mAP50": r.box.map50, "mAP50-95": r.box.map}}
+        if hasattr(r, "seg"):
+            m["mask"] = {"P": r.seg.mp, "R": r.seg.mr, "mAP50": r.seg.map50, "mAP50-95": r.seg.map}
+        metrics.setdefault(spec["name"], {})["val"] = m
+        log(f"{spec['name']}: {json.dumps(m)}")
+    digest = work_dir() / "dataset.sha256"
+    if digest.exists():
+        metrics["dataset_sha256"] = digest.read_text().strip()
+    metrics_path.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+
+
+def step_export(args) -> None:
+    offline_env()
+    from ultralytics import YOLO
+
+    for which in args.models:
+        spec = model_spec(which)
+        weights = run_dir(spec) / "weights" / "last.pt"
+        out = YOLO(str(weights)).export(format="onnx", imgsz=spec["imgsz"], simplify=True, dynamic=False)
+        dest = MODELS / f"{spec['name']}.onnx"
+        shutil.copyfile(out, dest)
+        log(f"{dest}: {dest.stat().st_size / 1e6:.1f} MB")
+
+
+# ---------------------------------------------------------------- check step
+
+
+def letterbox(img, size):
+    import cv2
+    import numpy as np
+
+    h, w = img.shape[:2]
+    s = min(size / h, size / w)
+    nh, nw = round(h * s), round(w * s)
+    resized = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    top, left = (size - nh) // 2, (size - nw) // 2
+    out = np.full((size, size, 3), 114, dtype=np.uint8)
+    out[top:top + nh, left:left + nw] = resized
+    x = out[:, :, ::-1].astype(np.float32).transpose(2, 0, 1)[None] / 255.0  # BGR->RGB, NCHW
+    return np.ascontiguousarray(x), s, left, top
+
+
+def nms(boxes, scores, iou):
+    import numpy as np
+
+    order = scores.argsort()[::-1]
+    keep = []
+    while order.size:
+        i = order[0]
+        keep.append(i)
+        xx1 = np.maximum(boxes[i, 0], boxes[order[1:], 0])
+        yy1 = np.maximum(boxes[i, 1], boxes[order[1:], 1])
+        xx2 = np.minimum(boxes[i, 2], boxes[order[1:], 2])
+        yy2 = np.minimum(boxes[i, 3], boxes[order[1:], 3])
+        inter = np.clip(xx2 - xx1, 0, None) * np.clip(yy2 - yy1, 0, None)
+        area = lambda b: (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+        union = area(boxes[[i]]) + area(boxes[order[1:]]) - inter
+        order = order[1:][inter / np.maximum(union, 1e-9) <= iou]
+    return keep
+
+
+def step_check(args) -> None:
+    import cv2
+    import numpy as np
+    import onnxruntime as ort
+
+    sim = sim_binary()
+    renders = work_dir() / "check"
+    jobs = [("t07", [4, 6]), ("t09", list(range(16)))]
+    for scen, cams in jobs:
+        out = renders / scen
+        if not (out / "truth.csv").exists():
+            subprocess.run([str(sim), "render", "--scenario", scen, "--cameras", ",".join(map(str, cams)),
+                            "--out", str(out)], check=True)
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    veh = ort.InferenceSession(str(MODELS / "vehicle-det.onnx"), so, providers=["CPUExecutionProvider"])
+    tire = ort.InferenceSession(str(MODELS / "tire-seg.onnx"), so, providers=["CPUExecutionProvider"])
+    vsize, tsize = VEHICLE["imgsz"], TIRE["imgsz"]
+    results = {}
+    for scen, cams in jobs:
+        for cam in cams:
+            d = renders / scen / f"cam{cam:02d}"
+            truth = {}
+            with open(d / "truth_pixels.csv") as f:
+                next(f)
+                for line in f:
+                    c = line.strip().split(",")
+                    if c[11] == "1":
+                        truth.setdefault(int(c[0]), []).append((float(c[8]), float(c[9])))
+            cap = cv2.VideoCapture(str(d / "video.h264"))
+            frame_no, seen, found = 0, 0, 0
+            while True:
+                ok, img = cap.read()
+                if not ok:
+                    break
+                pts = truth.get(frame_no, [])
+                frame_no += 1
+                if not pts:
+                    continue
+                tires = []
+                for (x1, y1, x2, y2) in vehicle_boxes(veh, img, vsize):
+                    mx, my = 0.1 * (x2 - x1), 0.1 * (y2 - y1)
+                    cx1, cy1 = int(max(0, x1 - mx)), int(max(0, y1 - my))
+                    cx2, cy2 = int(min(img.shape[1], x2 + mx)), int(min(img.shape[0], y2 + my))
+                    if cx2 - cx1 < 8 or cy2 - cy1 < 8:
+                        continue
+                    for (a, b, c2, e) in vehicle_boxes(tire, img[cy1:cy2, cx1:cx2], tsize, seg=True):
+                        tires.append((a + cx1, b + cy1, c2 + cx1, e + cy1))
+                for (u, v) in pts:
+                    seen += 1
+                    # The contact point is on the tire's outline: a tire box
+                    # grown by 2 px must contain it.
+                    if any(a - 2 <= u <= c2 + 2 and b - 2 <= v <= e + 2 for (a, b, c2, e) in tires):
+                        found += 1
+            results[f"{scen}/cam{cam:02d}"] = {"visible": seen, "detected": found,
+                                               "recall": found / seen if seen else None}
+            log(f"{scen} cam{cam:02d}: {found}/{seen} visible tires detected")
+    metrics_path = MODELS / "metrics.json"
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
+    metrics["check"] = results
+    metrics_path.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+
+
+def vehicle_boxes(session, img, size, seg=False, conf=0.5, iou=0.7):
+    import numpy as np
+
+    x, s, left, top = letterbox(img, size)
+    out = session.run(None, {session.get_inputs()[0].name: x})[0][0]  # [4+nc(+32), N]
+    n_extra = 32 if seg else 0
+    nc = out.shape[0] - 4 - n_extra
+    cls = out[4:4 + nc]
+    scores = cls.max(axis=0)
+    keep = scores >= conf
+    if not keep.any():
+        return []
+    b = out[:4, keep].T
+    xyxy = np.stack([b[:, 0] - b[:, 2] / 2, b[:, 1] - b[:, 3] / 2, b[:, 0] + b[:, 2] / 2, b[:, 1] + b[:, 3] / 2], 1)
+    idx = nms(xyxy, scores[keep], iou)
+    res = []
+    for i in idx:
+        x1, y1, x2, y2 = xyxy[i]
+        res.append(((x1 - left) / s, (y1 - top) / s, (x2 - left) / s, (y2 - top) / s))
+    return res
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("step", choices=["dataset", "train", "val", "export", "check", "all"])
+    p.add_argument("--models", nargs="+", default=["vehicle", "tire"], choices=["vehicle", "tire"])
+    p.add_argument("--scenes", type=int, default=SCENES)
+    p.add_argument("--restart", action="store_true", help="train from scratch even if a run exists")
+    args = p.parse_args()
+    steps = ["dataset", "train", "val", "export", "check"] if args.step == "all" else [args.step]
+    for s in steps:
+        log(f"step {s}")
+        globals()[f"step_{s}"](args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,330 @@
+//! The per-frame pixel→deck mapping and the stage that produces it.
+//!
+//! [`DeckMapper::process`] runs, for each frame:
+//!
+//! 1. every landmark trusted in the previous frame is tracked (see
+//!    [`super::tracker`]) and its pixel undistorted;
+//! 2. a homography deck→pixel is fitted to them with outlier rejection
+//!    (errors live in pixels, so that is where the fit minimises them);
+//! 3. every other landmark is looked for where that homography predicts
+//!    it, and re-admitted if it passes the checks; the fit is redone;
+//! 4. the quality is judged: [`Quality::Good`] with at least
+//!    `min_landmarks_good` landmarks and an RMS residual within
+//!    `max_rms_good_px`; [`Quality::Degraded`] with fewer (≥ 4) or a higher
+//!    residual, or when the last good mapping is held because fewer than 4
+//!    landmarks are left (for at most `max_hold_frames`); [`Quality::Lost`]
+//!    after that.
+//!
+//! [`DeckMapping::map`] undistorts a pixel and maps it to deck X/Y with a
+//! 2×2 covariance from the pixel's own uncertainty and the fit's.
+
+use deckwatch_proto::{CameraConfig, Distortion, Intrinsics};
+
+use super::homography::{fit, Fit, FitOptions, Homography};
+use super::pyramid::Gray;
+use super::tracker::{LandmarkState, LandmarkTracker, Observation, TrackerParams};
+use super::undistort::{undistort_jacobian, undistort_pixel, DEFAULT_ITERATIONS};
+use super::DeckError;
+
+/// How far a frame's mapping can be trusted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quality {
+    Good,
+    Degraded,
+    Lost,
+}
+
+/// Thresholds of the mapping stage.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapperParams {
+    pub tracker: TrackerParams,
+    pub fit: FitOptions,
+    pub min_landmarks_good: usize,
+    pub max_rms_good_px: f64,
+    pub max_hold_frames: u64,
+}
+
+impl Default for MapperParams {
+    fn default() -> Self {
+        Self {
+            tracker: TrackerParams::default(),
+            fit: FitOptions::default(),
+            min_landmarks_good: 6,
+            max_rms_good_px: 0.5,
+            max_hold_frames: 30,
+        }
+    }
+}
+
+/// A deck point with its covariance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeckPoint {
+    pub x: f64,
+    pub y: f64,
+    /// Covariance of (x, y), m².
+    pub cov: [[f64; 2]; 2],
+}
+
+/// The mapping of one frame.
+#[derive(Debug, Clone)]
+pub struct DeckMapping {
+    pub frame: u64,
+    pub quality: Quality,
+    /// Deck → undistorted pixel, when there is a fit (fresh or held).
+    pub fit: Option<Fit>,
+    /// Frames since the fit was made (0 = this frame).
+    pub held_frames: u64,
+    /// Every landmark's observation in this frame.
+    pub landmarks: Vec<Observation>,
+    /// Indices of the landmarks the fit used.
+    pub trusted: Vec<usize>,
+    intrinsics: Intrinsics,
+    distortion: Distortion,
+}
+
+impl DeckMapping {
+    /// RMS reprojection residual of the fit, pixels.
+    pub fn rms_px(&self) -> Option<f64> {
+        self.fit.as_ref().map(|f| f.rms)
+    }
+
+    /// Maps a (distorted) pixel to the deck; `pixel_cov` is the pixel's own
+    /// covariance (px²). `None` when lost or the pixel is above the horizon.
+    pub fn map(&self, u: f64, v: f64, pixel_cov: [[f64; 2]; 2]) -> Option<DeckPoint> {
+        if self.quality == Quality::Lost {
+            return None;
+        }
+        let f = self.fit.as_ref()?;
+        let (ux, uy) =
+            undistort_pixel(&self.intrinsics, &self.distortion, u, v, DEFAULT_ITERATIONS);
+        let to_deck = f.h.inverse()?;
+        let w = to_deck.map([ux, uy])?;
+        // The point must be in front of the camera: the deck→pixel map's
+        // homogeneous scale has the sign it has at the landmarks there.
+        if !f.in_front(w) {
+            return None;
+        }
+        let ju = undistort_jacobian(&self.intrinsics, &self.distortion, u, v);
+        let sp = mat_mul(&mat_mul(&ju, &pixel_cov), &transpose(&ju));
+        let (sg, jg) = f.propagate(w);
+        // w solves G(w) = p: dw = (∂G/∂w)⁻¹ (dp − dG).
+        let a = inverse2(&jg)?;
+        let s = [
+            [sp[0][0] + sg[0][0], sp[0][1] + sg[0][1]],
+            [sp[1][0] + sg[1][0], sp[1][1] + sg[1][1]],
+        ];
+        let cov = mat_mul(&mat_mul(&a, &s), &transpose(&a));
+        Some(DeckPoint {
+            x: w[0],
+            y: w[1],
+            cov,
+        })
+    }
+}
+
+fn mat_mul(a: &[[f64; 2]; 2], b: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
+    std::array::from_fn(|i| std::array::from_fn(|j| a[i][0] * b[0][j] + a[i][1] * b[1][j]))
+}
+
+fn transpose(a: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
+    [[a[0][0], a[1][0]], [a[0][1], a[1][1]]]
+}
+
+fn inverse2(a: &[[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
+    let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
+    (det.abs() > 1e-300).then(|| {
+        [
+            [a[1][1] / det, -a[0][1] / det],
+            [-a[1][0] / det, a[0][0] / det],
+        ]
+    })
+}
+
+/// Phase 1 for one camera: landmark tracking and the per-frame mapping.
+#[derive(Debug, Clone)]
+pub struct DeckMapper {
+    params: MapperParams,
+    tracker: LandmarkTracker,
+    intrinsics: Intrinsics,
+    distortion: Distortion,
+    frame: u64,
+    last_fit: Option<(Fit, u64)>,
+    /// Landmarks trusted in the previous frame.
+    trusted: Vec<bool>,
+}
+
+impl DeckMapper {
+    /// Starts from the first frame of the stream the camera config's
+    /// landmark pixels refer to.
+    pub fn new(
+        camera: &CameraConfig,
+        first: Gray<'_>,
+        params: MapperParams,
+    ) -> Result<Self, DeckError> {
+        if (first.width, first.height) != (camera.width as usize, camera.height as usize) {
+            return Err(DeckError::Image(format!(
+                "frame is {}x{} but camera {} is configured for {}x{}",
+                first.width, first.height, camera.camera, camera.width, camera.height
+            )));
+        }
+        let tracker = LandmarkTracker::new(first, &camera.landmarks, params.tracker);
+        Ok(Self {
+            trusted: vec![true; tracker.len()],
+            tracker,
+            params,
+            intrinsics: camera.intrinsics,
+            distortion: camera.distortion,
+            frame: 0,
+            last_fit: None,
+        })
+    }
+
+    /// Frames in a row that landmark `i` has not been trusted.
+    pub fn untrusted_frames(&self, i: usize) -> u64 {
+        self.tracker.untrusted_frames(i)
+    }
+
+    fn undistorted(&self, p: (f32, f32)) -> [f64; 2] {
+        let (u, v) = undistort_pixel(
+            &self.intrinsics,
+            &self.distortion,
+            f64::from(p.0),
+            f64::from(p.1),
+            DEFAULT_ITERATIONS,
+        );
+        [u, v]
+    }
+
+    /// Predicted distorted pixel of landmark `i` under a deck→pixel fit.
+    fn predict(&self, f: &Fit, i: usize) -> Option<(f32, f32)> {
+        let p = f.h.map(self.tracker.world(i))?;
+        // Back to distorted pixels.
+        let k = &self.intrinsics;
+        let (xd, yd) = self
+            .distortion
+            .distort((p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy);
+        Some(((xd * k.fx + k.cx) as f32, (yd * k.fy + k.cy) as f32))
+    }
+
+    fn fit_trusted(&self, obs: &mut [Observation]) -> Option<(Fit, Vec<usize>)> {
+        let idx: Vec<usize> = obs
+            .iter()
+            .filter(|o| o.state == LandmarkState::Tracked)
+            .map(|o| o.index)
+            .collect();
+        if idx.len() < 4 {
+            return None;
+        }
+        let src: Vec<[f64; 2]> = idx.iter().map(|&i| obs[i].world).collect();
+        let dst: Vec<[f64; 2]> = idx
+            .iter()
+            .filter_map(|&i| obs[i].pixel)
+            .map(|p| self.undistorted(p))
+            .collect();
+        let f = fit(&src, &dst, &self.params.fit).ok()?;
+        let mut used = Vec::new();
+        for (k, &i) in idx.iter().enumerate() {
+            if f.inliers[k] {
+                used.push(i);
+            } else {
+                obs[i].state = LandmarkState::Occluded;
+            }
+        }
+        Some((f, used))
+    }
+
+    /// Maps one frame.
+    pub fn process(&mut self, frame: Gray<'_>) -> DeckMapping {
+        let n = self.tracker.len();
+        let previous = self.last_fit.as_ref().map(|(f, _)| f.clone());
+        let mut obs: Vec<Observation> = (0..n)
+            .map(|i| {
+                if self.trusted[i] {
+                    let pred = previous.as_ref().and_then(|f| self.predict(f, i));
+                    self.tracker
+                        .observe(i, frame, None, pred.filter(|_| self.frame > 0))
+                } else {
+                    Observation {
+                        index: i,
+                        id: self.tracker.id(i).to_string(),
+                        world: self.tracker.world(i),
+                        pixel: None,
+                        state: LandmarkState::OutOfView,
+                        fb_error: f32::INFINITY,
+                        error: f32::INFINITY,
+                    }
+                }
+            })
+            .collect();
+        let mut fitted = self.fit_trusted(&mut obs);
+        // Re-acquire the others where this frame's fit (or the last) predicts them.
+        let reference = fitted.as_ref().map(|(f, _)| f.clone()).or(previous);
+        if let Some(f) = &reference {
+            let mut added = false;
+            for (i, slot) in obs.iter_mut().enumerate() {
+                if slot.state == LandmarkState::Tracked {
+                    continue;
+                }
+                let Some(pred) = self.predict(f, i) else {
+                    continue;
+                };
+                let o = self.tracker.observe(i, frame, Some(pred), Some(pred));
+                added |= o.state == LandmarkState::Tracked;
+                *slot = o;
+            }
+            if added {
+                fitted = self.fit_trusted(&mut obs);
+            }
+        }
+        for o in &obs {
+            self.tracker.commit(o);
+        }
+        self.trusted = obs
+            .iter()
+            .map(|o| o.state == LandmarkState::Tracked)
+            .collect();
+        let frame_no = self.frame;
+        self.frame += 1;
+        let (fit, held, trusted, quality) = match fitted {
+            Some((f, used)) => {
+                let good = used.len() >= self.params.min_landmarks_good
+                    && f.rms <= self.params.max_rms_good_px;
+                self.last_fit = Some((f.clone(), frame_no));
+                (
+                    Some(f),
+                    0,
+                    used,
+                    if good {
+                        Quality::Good
+                    } else {
+                        Quality::Degraded
+                    },
+                )
+            }
+            None => match &self.last_fit {
+                Some((f, at)) if frame_no - at <= self.params.max_hold_frames => (
+                    Some(f.clone()),
+                    frame_no - at,
+                    Vec::new(),
+                    Quality::Degraded,
+                ),
+                _ => (None, 0, Vec::new(), Quality::Lost),
+            },
+        };
+        DeckMapping {
+            frame: frame_no,
+            quality,
+            fit,
+            held_frames: held,
+            landmarks: obs,
+            trusted,
+            intrinsics: self.intrinsics,
+            distortion: self.distortion,
+        }
+    }
+}
+
+/// The homography pixel→deck of a mapping, if it has one.
+pub fn pixel_to_deck(m: &DeckMapping) -> Option<Homography> {
+    m.fit.as_ref().and_then(|f| f.h.inverse())
+}

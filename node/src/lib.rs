@@ -1,0 +1,10 @@
+//! `deckwatch-node`: what runs on each camera node, as a library.
+//!
+//! # Layout
+//!
+//! - [`deck`]: phase 1 of the thesis's pipeline (§4.1.1, §4.1.4): tracking
+//!   the fixed landmarks with pyramidal Lucas–Kanade optical flow and
+//!   solving, every frame, the homography from pixels to deck (FE)
+//!   coordinates, with its uncertainty and a quality state.
+
+pub mod deck;

@@ -1,0 +1,307 @@
+#![allow(clippy::unwrap_used)]
+
+//! Phase 1 on the virtual test bridge: the tracked homography of every
+//! frame of real rendered, H.264-encoded and decoded streams, scored against
+//! the simulator's exact truth.
+
+use openh264::decoder::Decoder;
+use openh264::formats::{RgbSliceU8, YUVBuffer};
+use openh264::nal_units;
+
+use deckwatch_node::deck::mapping::{DeckMapper, MapperParams, Quality};
+use deckwatch_node::deck::pyramid::{rgb_to_gray, Gray};
+use deckwatch_node::deck::tracker::LandmarkState;
+use deckwatch_sim::bridge::CAMERA_COUNT;
+use deckwatch_sim::math::v3;
+use deckwatch_sim::mesh::decode_id;
+use deckwatch_sim::record::{encoder, pixel_truth, render_frame};
+use deckwatch_sim::render::{Look, Renderer};
+use deckwatch_sim::scenario::Scenario;
+use deckwatch_sim::scene::{Rig, DEFAULT_SWAY_DEG};
+
+/// χ²(2) 90 % quantile.
+const CHI2_90: f64 = 4.61;
+
+#[derive(Debug, Default, Clone)]
+struct Scores {
+    /// (ground distance m, error m, squared Mahalanobis error)
+    points: Vec<(f64, f64, f64)>,
+    /// Longest run of frames a landmark was not trusted while in view and uncovered.
+    longest_unexplained_loss: u64,
+    /// Landmarks covered by a vehicle but still trusted, with their pixel error.
+    dragged: Vec<f64>,
+    covered_frames: u64,
+    not_good_frames: u64,
+}
+
+fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
+    let scen = Scenario::preset(scenario).unwrap();
+    let motions = scen.motions();
+    let rig = Rig::new(cam, 1, sway, 1280, 720).unwrap();
+    let cfg = rig.camera_config();
+    let look = Look::default();
+    let mut renderer = Renderer::new(rig.model);
+    let mut enc = encoder(8_000_000).unwrap();
+    let mut dec = Decoder::new().unwrap();
+    let mut yuv = YUVBuffer::new(1280, 720);
+    let mut rgb = vec![0u8; 1280 * 720 * 3];
+    let mut gray = Vec::new();
+    let mut mapper: Option<DeckMapper> = None;
+    let mut scores = Scores::default();
+    let mut streak = vec![0u64; cfg.landmarks.len()];
+    for k in 0..scen.frame_count() {
+        let t = rig.frame_time(k);
+        let image = render_frame(&mut renderer, &rig, &motions, &look, 1, k).clone();
+        yuv.read_rgb8(RgbSliceU8::new(&image.rgb, (1280, 720)));
+        let bits = enc.encode(&yuv).unwrap().to_vec();
+        let mut decoded = false;
+        for nal in nal_units(&bits) {
+            if let Some(frame) = dec.decode(nal).unwrap() {
+                frame.write_rgb8(&mut rgb);
+                decoded = true;
+            }
+        }
+        assert!(decoded, "frame {k} did not decode");
+        rgb_to_gray(&rgb, &mut gray);
+        let g = Gray::new(1280, 720, &gray).unwrap();
+        let m = mapper
+            .get_or_insert_with(|| DeckMapper::new(&cfg, g, MapperParams::default()).unwrap());
+        let mapping = m.process(g);
+        if mapping.quality != Quality::Good {
+            scores.not_good_frames += 1;
+        }
+        // Landmarks: covered ones must not be trusted at a wrong place; an
+        // uncovered one in view must not stay untrusted for long.
+        let pose = rig.pose_at(t);
+        for (i, l) in cfg.landmarks.iter().enumerate() {
+            let (px, depth) = rig.pixel(&pose, v3(l.world[0], l.world[1], 0.0));
+            let Some((u, v)) = px else { continue };
+            let inside = depth > 0.0 && u >= 6.0 && v >= 6.0 && u <= 1273.0 && v <= 713.0;
+            let id = image.id[v.round() as usize * 1280 + u.round() as usize];
+            let covered = inside
+                && (-3..=3).any(|d: i64| {
+                    let (uu, vv) = (
+                        (u.round() as i64 + d).clamp(0, 1279) as usize,
+                        (v.round() as i64 + d).clamp(0, 719) as usize,
+                    );
+                    decode_id(image.id[vv * 1280 + uu]).is_some()
+                })
+                || decode_id(id).is_some();
+            let o = &mapping.landmarks[i];
+            if covered {
+                scores.covered_frames += 1;
+                if o.state == LandmarkState::Tracked {
+                    let p = o.pixel.unwrap();
+                    scores
+                        .dragged
+                        .push(((f64::from(p.0) - u).powi(2) + (f64::from(p.1) - v).powi(2)).sqrt());
+                }
+                streak[i] = 0;
+            } else if inside && o.state != LandmarkState::Tracked {
+                streak[i] += 1;
+                scores.longest_unexplained_loss = scores.longest_unexplained_loss.max(streak[i]);
+            } else {
+                streak[i] = 0;
+            }
+        }
+        let debug = std::env::var("DEBUG_FRAMES").is_ok();
+        let mut frame_max: f64 = 0.0;
+        for p in pixel_truth(&rig, k, t, &motions, &image) {
+            let (Some(u), Some(v)) = (p.u, p.v) else {
+                continue;
+            };
+            if p.depth_m <= 0.0 || !rig.model.contains(u, v) {
+                continue;
+            }
+            let Some(d) = mapping.map(u, v, [[0.0; 2]; 2]) else {
+                continue;
+            };
+            let (ex, ey) = (d.x - p.x, d.y - p.y);
+            let c = d.cov;
+            let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+            let m2 = (ex * ex * c[1][1] - 2.0 * ex * ey * c[0][1] + ey * ey * c[0][0]) / det;
+            let ground = ((p.x - rig.nominal.position[0]).powi(2)
+                + (p.y - rig.nominal.position[1]).powi(2))
+            .sqrt();
+            scores.points.push((ground, (ex * ex + ey * ey).sqrt(), m2));
+            if ground <= 30.0 {
+                frame_max = frame_max.max((ex * ex + ey * ey).sqrt());
+            }
+        }
+        if debug && frame_max > 0.004 {
+            let f = mapping.fit.as_ref().unwrap();
+            let worst = f
+                .residuals
+                .iter()
+                .zip(&f.inliers)
+                .filter(|(_, &i)| i)
+                .map(|(r, _)| *r)
+                .fold(0.0, f64::max);
+            eprintln!(
+                "cam{cam:02} frame {k}: max near error {:.2} cm, {} trusted, rms {:.3} px, worst inlier residual {:.3} px, sigma {:.3}",
+                frame_max * 100.0,
+                mapping.trusted.len(),
+                f.rms,
+                worst,
+                f.sigma
+            );
+        }
+    }
+    scores
+}
+
+fn run_all(scenario: &str, cams: &[u32], sway: f64) -> Vec<(u32, Scores)> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let out = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some(&c) = cams.get(i) else { break };
+                let r = run(scenario, c, sway);
+                out.lock().unwrap().push((c, r));
+            });
+        }
+    });
+    let mut v = out.into_inner().unwrap();
+    v.sort_by_key(|x| x.0);
+    v
+}
+
+fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn check(scenario: &str, results: &[(u32, Scores)]) {
+    let all: Vec<(f64, f64, f64)> = results.iter().flat_map(|(_, s)| s.points.clone()).collect();
+    let near: Vec<f64> = all.iter().filter(|p| p.0 <= 30.0).map(|p| p.1).collect();
+    let p95 = percentile(near.clone(), 0.95);
+    let max = percentile(near.clone(), 1.0);
+    eprintln!(
+        "{scenario}: {} points within 30 m: p95 {:.2} cm, max {:.2} cm",
+        near.len(),
+        p95 * 100.0,
+        max * 100.0
+    );
+    for (c, s) in results {
+        let near: Vec<f64> = s
+            .points
+            .iter()
+            .filter(|p| p.0 <= 30.0)
+            .map(|p| p.1)
+            .collect();
+        eprintln!(
+            "  cam{c:02}: {} near points, max {:.2} cm; longest unexplained loss {} frames; covered {} landmark-frames, {} still trusted (worst {:.2} px); {} frames not good",
+            near.len(),
+            percentile(near, 1.0) * 100.0,
+            s.longest_unexplained_loss,
+            s.covered_frames,
+            s.dragged.len(),
+            percentile(s.dragged.clone(), 1.0),
+            s.not_good_frames
+        );
+    }
+    for lo in (0..80).step_by(10) {
+        let bin: Vec<f64> = all
+            .iter()
+            .filter(|p| p.0 >= lo as f64 && p.0 < lo as f64 + 10.0)
+            .map(|p| p.2)
+            .collect();
+        if bin.len() < 20 {
+            continue;
+        }
+        let share = bin.iter().filter(|&&m| m < CHI2_90).count() as f64 / bin.len() as f64;
+        eprintln!(
+            "  {lo}–{} m: {} points, {:.1} % within the 90 % ellipse",
+            lo + 10,
+            bin.len(),
+            share * 100.0
+        );
+        assert!(
+            share >= 0.9,
+            "{scenario}: at {lo}–{} m only {:.1} % of errors inside the covariance's 90 % ellipse",
+            lo + 10,
+            share * 100.0
+        );
+    }
+    assert!(
+        near.len() > 500,
+        "{scenario}: too few near points ({})",
+        near.len()
+    );
+    assert!(p95 <= 0.02, "{scenario}: p95 {p95} m");
+    assert!(max <= 0.05, "{scenario}: max {max} m");
+    for (c, s) in results {
+        assert!(
+            s.longest_unexplained_loss <= 30,
+            "{scenario} cam{c:02}: a landmark was lost {} frames",
+            s.longest_unexplained_loss
+        );
+        assert!(
+            s.dragged.iter().all(|&e| e < 1.0),
+            "{scenario} cam{c:02}: a covered landmark was trusted {:?} px off",
+            s.dragged
+        );
+    }
+}
+
+#[test]
+#[ignore = "acceptance test of phase 1, not yet met: run with --ignored (see node/README.md)"]
+fn t07_all_cameras_with_sway() {
+    let cams: Vec<u32> = (0..CAMERA_COUNT as u32).collect();
+    check("t07", &run_all("t07", &cams, DEFAULT_SWAY_DEG));
+}
+
+#[test]
+#[ignore = "acceptance test of phase 1, not yet met: run with --ignored (see node/README.md)"]
+fn t13_all_cameras_with_sway() {
+    let cams: Vec<u32> = (0..CAMERA_COUNT as u32).collect();
+    check("t13", &run_all("t13", &cams, DEFAULT_SWAY_DEG));
+}
+
+#[test]
+fn without_sway_the_near_range_error_is_below_a_centimetre() {
+    let results = run_all("t07", &[4, 6], 0.0);
+    let near: Vec<f64> = results
+        .iter()
+        .flat_map(|(_, s)| s.points.iter().filter(|p| p.0 <= 30.0).map(|p| p.1))
+        .collect();
+    assert!(near.len() > 100, "{} near points", near.len());
+    let max = percentile(near.clone(), 1.0);
+    eprintln!(
+        "no sway: {} near points, max error {:.3} cm",
+        near.len(),
+        max * 100.0
+    );
+    assert!(max < 0.01, "max near-range error {max} m without sway");
+}
+
+#[test]
+#[ignore = "diagnostic: CAM=4 SWAY=0.35 DEBUG_FRAMES=1 prints per-frame fit quality"]
+fn debug_one_camera() {
+    let cam: u32 = std::env::var("CAM")
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(4);
+    let sway: f64 = std::env::var("SWAY")
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0.0);
+    let s = run("t07", cam, sway);
+    let near: Vec<f64> = s
+        .points
+        .iter()
+        .filter(|p| p.0 <= 30.0)
+        .map(|p| p.1)
+        .collect();
+    eprintln!(
+        "cam{cam:02}: {} near, p95 {:.2} cm, max {:.2} cm",
+        near.len(),
+        percentile(near.clone(), 0.95) * 100.0,
+        percentile(near, 1.0) * 100.0
+    );
+}
