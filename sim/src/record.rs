@@ -33,7 +33,6 @@ use deckwatch_proto::{PixelTruthRecord, VehicleClass};
 
 use crate::bridge::CAMERA_FPS;
 use crate::camera::CameraPose;
-use crate::math::v3;
 use crate::render::{Image, Look, Renderer};
 use crate::scenario::Scenario;
 use crate::scene::{instances, truth, vehicles_at, Rig};
@@ -283,13 +282,4 @@ pub fn render_job(job: &RenderJob, on_frame: &(dyn Fn() + Sync)) -> Result<()> {
         Ok(None) => Ok(()),
         Err(_) => anyhow::bail!("a render worker panicked"),
     }
-}
-
-/// A deck point straight below a camera's optical axis, for sanity checks.
-pub fn boresight_on_deck(rig: &Rig) -> Option<crate::math::Vec3> {
-    let pose = CameraPose::from_pose(&rig.nominal);
-    let f = pose.forward();
-    (f.z < 0.0)
-        .then(|| pose.position + f * (-pose.position.z / f.z))
-        .map(|p| v3(p.x, p.y, 0.0))
 }

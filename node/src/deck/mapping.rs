@@ -20,7 +20,7 @@
 
 use deckwatch_proto::{CameraConfig, Distortion, Intrinsics};
 
-use super::homography::{fit, Fit, FitOptions, Homography};
+use super::homography::{fit, Fit, FitOptions};
 use super::pyramid::Gray;
 use super::tracker::{LandmarkState, LandmarkTracker, Observation, TrackerParams};
 use super::undistort::{undistort_jacobian, undistort_pixel, DEFAULT_ITERATIONS};
@@ -322,9 +322,4 @@ impl DeckMapper {
             distortion: self.distortion,
         }
     }
-}
-
-/// The homography pixel→deck of a mapping, if it has one.
-pub fn pixel_to_deck(m: &DeckMapping) -> Option<Homography> {
-    m.fit.as_ref().and_then(|f| f.h.inverse())
 }
