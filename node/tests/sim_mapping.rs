@@ -28,6 +28,7 @@ struct Scores {
     points: Vec<(f64, f64, f64)>,
     /// Longest run of frames a landmark was not trusted while in view and uncovered.
     longest_unexplained_loss: u64,
+    longest_loss_landmark: String,
     /// Landmarks covered by a vehicle but still trusted, with their pixel error.
     dragged: Vec<f64>,
     covered_frames: u64,
@@ -67,6 +68,7 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
         let m = mapper
             .get_or_insert_with(|| DeckMapper::new(&cfg, g, MapperParams::default()).unwrap());
         let mapping = m.process(g);
+        let unusable = m.unusable_landmarks();
         if mapping.quality != Quality::Good {
             scores.not_good_frames += 1;
         }
@@ -74,6 +76,9 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
         // uncovered one in view must not stay untrusted for long.
         let pose = rig.pose_at(t);
         for (i, l) in cfg.landmarks.iter().enumerate() {
+            if unusable.contains(&i) {
+                continue;
+            }
             let (px, depth) = rig.pixel(&pose, v3(l.world[0], l.world[1], 0.0));
             let Some((u, v)) = px else { continue };
             let inside = depth > 0.0 && u >= 6.0 && v >= 6.0 && u <= 1273.0 && v <= 713.0;
@@ -99,7 +104,13 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
                 streak[i] = 0;
             } else if inside && o.state != LandmarkState::Tracked {
                 streak[i] += 1;
-                scores.longest_unexplained_loss = scores.longest_unexplained_loss.max(streak[i]);
+                if streak[i] > scores.longest_unexplained_loss {
+                    scores.longest_unexplained_loss = streak[i];
+                    scores.longest_loss_landmark = format!(
+                        "{} at ({u:.0}, {v:.0}), {:?}, fb {:.2}, err {:.1}",
+                        l.id, o.state, o.fb_error, o.error
+                    );
+                }
             } else {
                 streak[i] = 0;
             }
@@ -130,13 +141,7 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
         }
         if debug && frame_max > 0.004 {
             let f = mapping.fit.as_ref().unwrap();
-            let worst = f
-                .residuals
-                .iter()
-                .zip(&f.inliers)
-                .filter(|(_, &i)| i)
-                .map(|(r, _)| *r)
-                .fold(0.0, f64::max);
+            let worst = f.residuals.iter().copied().fold(0.0, f64::max);
             eprintln!(
                 "cam{cam:02} frame {k}: max near error {:.2} cm, {} trusted, rms {:.3} px, worst inlier residual {:.3} px, sigma {:.3}",
                 frame_max * 100.0,
@@ -195,10 +200,11 @@ fn check(scenario: &str, results: &[(u32, Scores)]) {
             .map(|p| p.1)
             .collect();
         eprintln!(
-            "  cam{c:02}: {} near points, max {:.2} cm; longest unexplained loss {} frames; covered {} landmark-frames, {} still trusted (worst {:.2} px); {} frames not good",
+            "  cam{c:02}: {} near points, max {:.2} cm; longest unexplained loss {} frames ({}); covered {} landmark-frames, {} still trusted (worst {:.2} px); {} frames not good",
             near.len(),
             percentile(near, 1.0) * 100.0,
             s.longest_unexplained_loss,
+            s.longest_loss_landmark,
             s.covered_frames,
             s.dragged.len(),
             percentile(s.dragged.clone(), 1.0),

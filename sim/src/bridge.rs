@@ -6,14 +6,14 @@
 //! | deck | X ∈ [0, 122], \|Y\| ≤ 4.9, Z = 0; the road continues as approach slabs to X ∈ [−60, 182] | (56,56,56) |
 //! | divider | two 25 cm lines, 30 cm apart: \|Y\| ∈ [0.15, 0.40], along the whole road | (211,156,69) |
 //! | curbs | 0.7 × 0.7 m: \|Y\| ∈ [4.9, 5.6], Z ∈ [0, 0.7], along the whole road | (51,51,51) |
-//! | landmarks | 75 cm (along X) × 7.5 cm white bars centred at X = 2.5 + 5k (k = 0…29), Y = ±4.2 | (255,255,255) |
+//! | landmarks | 75 cm (along X) × 7.5 cm white bars centred at X = −2.5 + 5k (k = 0…30), Y = ±4.2 | (255,255,255) |
 //! | terrain | Z = −6 beyond the curbs and the approaches | grass |
 //!
 //! Landmarks are symmetric pairs about the X axis, 0.7 m inside the curbs
 //! (clear of the N curb's shadow and of lane traffic), every 5 m so that every
-//! camera sees at least 6 of them; the last six pairs (X > 122) stand on the
-//! east approach slab, in the deck's plane, for the cameras at the east end
-//! that look past the joint. Each landmark contributes its four corners
+//! camera sees at least 6 of them; the first pair (X = −2.5 m) and the last
+//! six (X > 122 m) stand on the approach slabs, in the deck's plane, so that
+//! the cameras at either end have landmarks near them too. Each landmark contributes its four corners
 //! as point landmarks (ids `L07N.0` … `L07N.3`: corner 0 at (−X, −Y) of the
 //! bar, then counter-clockwise seen from above), since corners, unlike the
 //! middle of a bar, pin down motion in both image directions.
@@ -51,9 +51,9 @@ pub const TERRAIN_Z: f64 = -6.0;
 pub const LANDMARK_LENGTH: f64 = 0.75;
 pub const LANDMARK_WIDTH: f64 = 0.075;
 pub const LANDMARK_Y: f64 = 4.2;
-pub const LANDMARK_X0: f64 = 2.5;
+pub const LANDMARK_X0: f64 = -2.5;
 pub const LANDMARK_SPACING: f64 = 5.0;
-pub const LANDMARK_COUNT_PER_ROW: usize = 30;
+pub const LANDMARK_COUNT_PER_ROW: usize = 31;
 
 /// Lane centre lines (Y): north lane, south lane.
 pub const LANE_N_Y: f64 = 2.45;
@@ -184,7 +184,7 @@ mod tests {
     #[test]
     fn landmarks_are_symmetric_pairs() {
         let bars = landmark_bars();
-        assert_eq!(bars.len(), 60);
+        assert_eq!(bars.len(), 62);
         for b in bars.iter().filter(|b| b.side == Side::N) {
             assert!(bars.iter().any(|o| o.side == Side::S
                 && o.centre.x == b.centre.x
@@ -192,10 +192,10 @@ mod tests {
         }
         assert!(bars
             .iter()
-            .all(|b| b.centre.x > 0.0 && b.centre.x < ROAD_X_MAX));
+            .all(|b| b.centre.x > ROAD_X_MIN && b.centre.x < ROAD_X_MAX));
         // Both rows cover the whole deck.
         assert!(
-            bars.iter().any(|b| b.centre.x < 5.0) && bars.iter().any(|b| b.centre.x > DECK_LENGTH)
+            bars.iter().any(|b| b.centre.x < 0.0) && bars.iter().any(|b| b.centre.x > DECK_LENGTH)
         );
     }
 }

@@ -21,6 +21,11 @@ pub const GPS_EPOCH_NS: i64 = 1_780_315_200 * 1_000_000_000;
 /// 1280×720 with a 50° field of view (1 px ≈ 0.065°).
 pub const DEFAULT_SWAY_DEG: f64 = 0.35;
 
+/// Landmarks in a generated camera config stand this far inside the image.
+pub const CONFIG_MARGIN_PX: f64 = 8.0;
+/// …and their bars are at least this wide across in the image.
+pub const CONFIG_MIN_BAR_WIDTH_PX: f64 = 1.5;
+
 /// One camera of the rig with everything seeded about it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Rig {
@@ -95,6 +100,12 @@ impl Rig {
     /// Landmark corners that are in the image (with a margin of `margin`
     /// pixels) for the given pose, whole bars only.
     pub fn landmarks_in_view(&self, pose: &Pose, margin: f64) -> Vec<Landmark> {
+        self.landmarks_where(pose, margin, 0.0)
+    }
+
+    /// Whole bars at least `margin` pixels inside the image whose shorter
+    /// side spans at least `min_width_px` pixels, as their four corners.
+    pub fn landmarks_where(&self, pose: &Pose, margin: f64, min_width_px: f64) -> Vec<Landmark> {
         let mut out = Vec::new();
         let (w, h) = (f64::from(self.model.width), f64::from(self.model.height));
         for bar in landmark_bars() {
@@ -107,6 +118,13 @@ impl Rig {
                 })
             });
             if !inside {
+                continue;
+            }
+            let q: Vec<(f64, f64)> = px.iter().flatten().copied().collect();
+            let d =
+                |a: (f64, f64), b: (f64, f64)| ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt();
+            // Corners 0→3 and 1→2 are the bar's short sides.
+            if d(q[0], q[3]).min(d(q[1], q[2])) < min_width_px {
                 continue;
             }
             for (i, (c, p)) in corners.iter().zip(px).enumerate() {
@@ -123,7 +141,11 @@ impl Rig {
     }
 
     /// The camera config a node is given: intrinsics, nominal pose, and the
-    /// landmarks with their pixels in the first frame.
+    /// landmarks with their pixels in the first frame — the bars a field
+    /// engineer would mark: at least [`CONFIG_MARGIN_PX`] inside the image
+    /// (so that sway keeps them in) and at least [`CONFIG_MIN_BAR_WIDTH_PX`]
+    /// wide across (narrower ones, far away, cannot be tracked to a
+    /// fraction of a pixel).
     pub fn camera_config(&self) -> CameraConfig {
         let first = self.pose_at(self.frame_time(0));
         CameraConfig::new(
@@ -135,7 +157,7 @@ impl Rig {
             self.model.intrinsics,
             self.model.distortion,
             Some(self.nominal),
-            self.landmarks_in_view(&first, 3.0),
+            self.landmarks_where(&first, CONFIG_MARGIN_PX, CONFIG_MIN_BAR_WIDTH_PX),
         )
     }
 }

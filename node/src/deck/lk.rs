@@ -160,6 +160,12 @@ impl PointTemplate {
     pub fn min_eig(&self) -> f32 {
         self.levels.first().map_or(0.0, |l| l.min_eig)
     }
+
+    /// False when the level-0 window is out of the image or textureless: no
+    /// frame can track such a template.
+    pub fn is_usable(&self) -> bool {
+        self.levels.first().is_some_and(|l| l.usable)
+    }
 }
 
 /// Why tracking a point failed.

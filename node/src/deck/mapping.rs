@@ -20,7 +20,8 @@
 
 use deckwatch_proto::{CameraConfig, Distortion, Intrinsics};
 
-use super::homography::{fit, Fit, FitOptions};
+use super::homography::{fit, FitOptions};
+use super::pose::PoseFit;
 use super::pyramid::Gray;
 use super::tracker::{LandmarkState, LandmarkTracker, Observation, TrackerParams};
 use super::undistort::{undistort_jacobian, undistort_pixel, DEFAULT_ITERATIONS};
@@ -42,6 +43,13 @@ pub struct MapperParams {
     pub min_landmarks_good: usize,
     pub max_rms_good_px: f64,
     pub max_hold_frames: u64,
+    /// The pose covariance uses the residual scatter times this. Tracking
+    /// errors of points on one landmark are correlated (the four corners of
+    /// a bar share its appearance and sub-pixel phase), so the scatter about
+    /// the fit understates the error of the fit by up to √(points per
+    /// landmark), 2 for four-corner landmarks; 2.5 holds the 90 % ellipse
+    /// on the test bridge (2 held 87 % of near-range errors).
+    pub sigma_scale: f64,
 }
 
 impl Default for MapperParams {
@@ -52,6 +60,7 @@ impl Default for MapperParams {
             min_landmarks_good: 6,
             max_rms_good_px: 0.5,
             max_hold_frames: 30,
+            sigma_scale: 2.5,
         }
     }
 }
@@ -70,8 +79,9 @@ pub struct DeckPoint {
 pub struct DeckMapping {
     pub frame: u64,
     pub quality: Quality,
-    /// Deck → undistorted pixel, when there is a fit (fresh or held).
-    pub fit: Option<Fit>,
+    /// The camera's pose on the deck (deck → undistorted pixel), when there
+    /// is one (fresh or held).
+    pub fit: Option<PoseFit>,
     /// Frames since the fit was made (0 = this frame).
     pub held_frames: u64,
     /// Every landmark's observation in this frame.
@@ -148,7 +158,7 @@ pub struct DeckMapper {
     intrinsics: Intrinsics,
     distortion: Distortion,
     frame: u64,
-    last_fit: Option<(Fit, u64)>,
+    last_fit: Option<(PoseFit, u64)>,
     /// Landmarks trusted in the previous frame.
     trusted: Vec<bool>,
 }
@@ -184,6 +194,15 @@ impl DeckMapper {
         self.tracker.untrusted_frames(i)
     }
 
+    /// Landmarks whose first-frame window cannot be tracked at all (outside
+    /// the image, or textureless: too small or too faint at this range), by
+    /// index: a node reports them at start-up; they are never used.
+    pub fn unusable_landmarks(&self) -> Vec<usize> {
+        (0..self.tracker.len())
+            .filter(|&i| !self.tracker.usable(i))
+            .collect()
+    }
+
     fn undistorted(&self, p: (f32, f32)) -> [f64; 2] {
         let (u, v) = undistort_pixel(
             &self.intrinsics,
@@ -196,7 +215,7 @@ impl DeckMapper {
     }
 
     /// Predicted distorted pixel of landmark `i` under a deck→pixel fit.
-    fn predict(&self, f: &Fit, i: usize) -> Option<(f32, f32)> {
+    fn predict(&self, f: &PoseFit, i: usize) -> Option<(f32, f32)> {
         let p = f.h.map(self.tracker.world(i))?;
         // Back to distorted pixels.
         let k = &self.intrinsics;
@@ -206,7 +225,9 @@ impl DeckMapper {
         Some(((xd * k.fx + k.cx) as f32, (yd * k.fy + k.cy) as f32))
     }
 
-    fn fit_trusted(&self, obs: &mut [Observation]) -> Option<(Fit, Vec<usize>)> {
+    /// A robust homography picks the inliers among the tracked landmarks;
+    /// the calibrated pose is then fitted to those.
+    fn fit_trusted(&self, obs: &mut [Observation]) -> Option<(PoseFit, Vec<usize>)> {
         let idx: Vec<usize> = obs
             .iter()
             .filter(|o| o.state == LandmarkState::Tracked)
@@ -223,14 +244,26 @@ impl DeckMapper {
             .collect();
         let f = fit(&src, &dst, &self.params.fit).ok()?;
         let mut used = Vec::new();
+        let (mut ws, mut ps) = (Vec::new(), Vec::new());
         for (k, &i) in idx.iter().enumerate() {
             if f.inliers[k] {
                 used.push(i);
+                ws.push(src[k]);
+                ps.push(dst[k]);
             } else {
                 obs[i].state = LandmarkState::Occluded;
             }
         }
-        Some((f, used))
+        let pose = PoseFit::refine(
+            &self.intrinsics,
+            &ws,
+            &ps,
+            &f.h,
+            self.params.fit.sigma_floor,
+            self.params.sigma_scale,
+        )
+        .ok()?;
+        Some((pose, used))
     }
 
     /// Maps one frame.

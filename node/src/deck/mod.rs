@@ -21,6 +21,7 @@
 pub mod homography;
 pub mod lk;
 pub mod mapping;
+pub mod pose;
 pub mod pyramid;
 pub mod tracker;
 pub mod undistort;

@@ -41,7 +41,7 @@ impl Default for TrackerParams {
             lk: LkParams::default(),
             max_fb_error: 0.25,
             max_error: 14.0,
-            max_prediction_gap: 2.0,
+            max_prediction_gap: 3.0,
         }
     }
 }
@@ -137,6 +137,11 @@ impl LandmarkTracker {
         self.tracks[i].world
     }
 
+    /// Whether landmark `i`'s first-frame window can be tracked at all.
+    pub fn usable(&self, i: usize) -> bool {
+        self.tracks[i].template.is_usable()
+    }
+
     /// Frames in a row that landmark `i` has not been trusted.
     pub fn untrusted_frames(&self, i: usize) -> u64 {
         self.tracks[i].untrusted_frames
@@ -197,6 +202,9 @@ impl LandmarkTracker {
 
     /// Records the outcome of a frame for landmark `i`.
     pub fn commit(&mut self, obs: &Observation) {
+        if !self.usable(obs.index) {
+            return;
+        }
         let t = &mut self.tracks[obs.index];
         if obs.state == LandmarkState::Tracked {
             t.last = obs.pixel;
