@@ -140,6 +140,28 @@ impl Rig {
         out
     }
 
+    /// Bars at least [`CONFIG_MARGIN_PX`] inside and [`CONFIG_MIN_BAR_WIDTH_PX`]
+    /// wide — or, at low resolutions where fewer than six bars are that wide,
+    /// the six widest.
+    fn config_landmarks(&self, pose: &Pose) -> Vec<Landmark> {
+        let all = self.landmarks_where(pose, CONFIG_MARGIN_PX, 0.0);
+        let width = |bar: &[Landmark]| {
+            let d = |a: &Landmark, b: &Landmark| {
+                ((a.pixel[0] - b.pixel[0]).powi(2) + (a.pixel[1] - b.pixel[1]).powi(2)).sqrt()
+            };
+            d(&bar[0], &bar[3]).min(d(&bar[1], &bar[2]))
+        };
+        let mut widths: Vec<f64> = all.chunks_exact(4).map(width).collect();
+        widths.sort_by(|a, b| b.total_cmp(a));
+        let sixth = widths.get(5).copied().unwrap_or(0.0);
+        let min = CONFIG_MIN_BAR_WIDTH_PX.min(sixth);
+        all.chunks_exact(4)
+            .filter(|bar| width(bar) >= min)
+            .flatten()
+            .cloned()
+            .collect()
+    }
+
     /// The camera config a node is given: intrinsics, nominal pose, and the
     /// landmarks with their pixels in the first frame — the bars a field
     /// engineer would mark: at least [`CONFIG_MARGIN_PX`] inside the image
@@ -157,7 +179,7 @@ impl Rig {
             self.model.intrinsics,
             self.model.distortion,
             Some(self.nominal),
-            self.landmarks_where(&first, CONFIG_MARGIN_PX, CONFIG_MIN_BAR_WIDTH_PX),
+            self.config_landmarks(&first),
         )
     }
 }
