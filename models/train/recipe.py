@@ -59,7 +59,8 @@ def offline_env() -> None:
         "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
     }.items():
         os.environ.setdefault(k, v)
-        Path(os.environ[k]).mkdir(parents=True, exist_ok=True) if k.endswith("_DIR") else None
+        if k.endswith("DIR"):
+            Path(os.environ[k]).mkdir(parents=True, exist_ok=True)
 
 
 def sim_binary() -> Path:
