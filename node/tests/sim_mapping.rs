@@ -35,6 +35,17 @@ struct Scores {
     not_good_frames: u64,
 }
 
+impl Scores {
+    /// Errors of the points within 30 m (ground distance) of the camera.
+    fn near_errors(&self) -> Vec<f64> {
+        self.points
+            .iter()
+            .filter(|p| p.0 <= 30.0)
+            .map(|p| p.1)
+            .collect()
+    }
+}
+
 fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
     let scen = Scenario::preset(scenario).unwrap();
     let motions = scen.motions();
@@ -193,12 +204,7 @@ fn check(scenario: &str, results: &[(u32, Scores)]) {
         max * 100.0
     );
     for (c, s) in results {
-        let near: Vec<f64> = s
-            .points
-            .iter()
-            .filter(|p| p.0 <= 30.0)
-            .map(|p| p.1)
-            .collect();
+        let near = s.near_errors();
         eprintln!(
             "  cam{c:02}: {} near points, max {:.2} cm; longest unexplained loss {} frames ({}); covered {} landmark-frames, {} still trusted (worst {:.2} px); {} frames not good",
             near.len(),
@@ -298,12 +304,7 @@ fn debug_one_camera() {
         .and_then(|c| c.parse().ok())
         .unwrap_or(0.0);
     let s = run("t07", cam, sway);
-    let near: Vec<f64> = s
-        .points
-        .iter()
-        .filter(|p| p.0 <= 30.0)
-        .map(|p| p.1)
-        .collect();
+    let near = s.near_errors();
     eprintln!(
         "cam{cam:02}: {} near, p95 {:.2} cm, max {:.2} cm",
         near.len(),

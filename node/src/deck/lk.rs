@@ -60,6 +60,17 @@ fn weights(a: f32, b: f32) -> [i64; 4] {
     [w00, w01, w10, (1 << W_BITS) - w00 - w01 - w10]
 }
 
+/// Bilinear sample of a target window at `(x, y) + fraction`, in OpenCV's
+/// fixed point: intensity × 32, rounded.
+#[inline]
+fn sample32(jw: &Window, x: i64, y: i64, w: &[i64; 4]) -> i64 {
+    let s = i64::from(jw.at(x, y)) * w[0]
+        + i64::from(jw.at(x + 1, y)) * w[1]
+        + i64::from(jw.at(x, y + 1)) * w[2]
+        + i64::from(jw.at(x + 1, y + 1)) * w[3];
+    descale(s, W_BITS1 - 5)
+}
+
 /// The source side of one point at one level.
 #[derive(Debug, Clone, PartialEq)]
 struct LevelTemplate {
@@ -263,12 +274,7 @@ pub fn track(t: &PointTemplate, img: Gray<'_>, guess: Option<(f32, f32)>) -> LkR
             let mut k = 0;
             for y in 0..win {
                 for x in 0..win {
-                    let (gx, gy) = (ix + x, iy + y);
-                    let s = i64::from(jw.at(gx, gy)) * w[0]
-                        + i64::from(jw.at(gx + 1, gy)) * w[1]
-                        + i64::from(jw.at(gx, gy + 1)) * w[2]
-                        + i64::from(jw.at(gx + 1, gy + 1)) * w[3];
-                    let diff = descale(s, W_BITS1 - 5) - lt.ival[k];
+                    let diff = sample32(jw, ix + x, iy + y, &w) - lt.ival[k];
                     b1 += diff * lt.ix[k];
                     b2 += diff * lt.iy[k];
                     k += 1;
@@ -305,12 +311,7 @@ pub fn track(t: &PointTemplate, img: Gray<'_>, guess: Option<(f32, f32)>) -> LkR
                 let mut k = 0;
                 for y in 0..win {
                     for x in 0..win {
-                        let (gx, gy) = (ix + x, iy + y);
-                        let s = i64::from(jw.at(gx, gy)) * w[0]
-                            + i64::from(jw.at(gx + 1, gy)) * w[1]
-                            + i64::from(jw.at(gx, gy + 1)) * w[2]
-                            + i64::from(jw.at(gx + 1, gy + 1)) * w[3];
-                        sum += ((descale(s, W_BITS1 - 5) - lt.ival[k]) as f32).abs();
+                        sum += ((sample32(jw, ix + x, iy + y, &w) - lt.ival[k]) as f32).abs();
                         k += 1;
                     }
                 }
