@@ -117,7 +117,7 @@ def step_train(args) -> None:
         model.train(
             data=str(work_dir() / "data" / spec["data"] / "data.yaml"),
             imgsz=spec["imgsz"], epochs=spec["epochs"], batch=spec["batch"],
-            device="cpu", workers=0, amp=False, pretrained=False, seed=SEED, deterministic=True,
+            device=args.device, workers=0, amp=False, pretrained=False, seed=SEED, deterministic=True,
             project=str(work_dir() / "runs"), name=spec["name"], exist_ok=True,
             plots=False, val=False, verbose=False,
         )
@@ -134,7 +134,7 @@ def step_val(args) -> None:
         weights = run_dir(spec) / "weights" / "last.pt"
         r = YOLO(str(weights)).val(
             data=str(work_dir() / "data" / spec["data"] / "data.yaml"), imgsz=spec["imgsz"], batch=spec["batch"],
-            device="cpu", workers=0, split="val", plots=False, verbose=False,
+            device=args.device, workers=0, split="val", plots=False, verbose=False,
             project=str(work_dir() / "runs"), name=spec["name"] + "-val", exist_ok=True,
         )
         m = {"box": {"P": r.box.mp, "R": r.box.mr, "mAP50": r.box.map50, "mAP50-95": r.box.map}}
@@ -289,6 +289,7 @@ def main() -> int:
     p.add_argument("--models", nargs="+", default=["vehicle", "tire"], choices=["vehicle", "tire"])
     p.add_argument("--scenes", type=int, default=SCENES)
     p.add_argument("--restart", action="store_true", help="train from scratch even if a run exists")
+    p.add_argument("--device", default="cpu", help="torch device for train and val: cpu (default) or a GPU index such as 0")
     args = p.parse_args()
     steps = ["dataset", "train", "val", "export", "check"] if args.step == "all" else [args.step]
     for s in steps:
