@@ -320,24 +320,18 @@ fn fit_once(
         dn.matrix().try_inverse().unwrap_or_else(Matrix3::identity) * matrix_of(&p) * sn.matrix(),
     )
     .normalised();
+    // Squared distance between the mapped source point and its destination.
+    let sq_err = |a: &[f64; 2], b: &[f64; 2]| {
+        h.map(*a).map_or(f64::INFINITY, |m| {
+            (m[0] - b[0]).powi(2) + (m[1] - b[1]).powi(2)
+        })
+    };
     let residuals: Vec<f64> = all_src
         .iter()
         .zip(all_dst)
-        .map(|(a, b)| {
-            h.map(*a).map_or(f64::INFINITY, |m| {
-                ((m[0] - b[0]).powi(2) + (m[1] - b[1]).powi(2)).sqrt()
-            })
-        })
+        .map(|(a, b)| sq_err(a, b).sqrt())
         .collect();
-    let used: Vec<f64> = src
-        .iter()
-        .zip(dst)
-        .map(|(a, b)| {
-            h.map(*a).map_or(f64::INFINITY, |m| {
-                (m[0] - b[0]).powi(2) + (m[1] - b[1]).powi(2)
-            })
-        })
-        .collect();
+    let used: Vec<f64> = src.iter().zip(dst).map(|(a, b)| sq_err(a, b)).collect();
     let sse: f64 = used.iter().sum();
     let rms = (sse / used.len() as f64).sqrt();
     let dof = 2 * used.len() as i64 - 8;
