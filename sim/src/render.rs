@@ -102,6 +102,8 @@ pub struct Image {
     pub rgb: Vec<u8>,
     pub depth: Vec<f32>,
     pub id: Vec<u16>,
+    /// 1 where the road lies in a vehicle's cast shadow, else 0.
+    pub shadow: Vec<u8>,
 }
 
 const ZNEAR: f64 = 0.05;
@@ -268,6 +270,7 @@ impl Renderer {
                 rgb: vec![0; w * h * 3],
                 depth: vec![f32::INFINITY; w * h],
                 id: vec![0; w * h],
+                shadow: vec![0; w * h],
             },
             mask: vec![0; w * h],
             tris: Vec::new(),
@@ -481,6 +484,7 @@ impl Renderer {
 
     #[inline(never)]
     fn shadows(&mut self, pose: &CameraPose, look: &Look) {
+        self.image.shadow.fill(0);
         let l = look.sun_dir();
         if l.z <= 0.05 {
             return;
@@ -516,6 +520,7 @@ impl Renderer {
         let f = (look.shadow_factor() * 256.0) as u32;
         for (p, &m) in self.mask.iter().enumerate() {
             if m != 0 && self.image.id[p] == ID_ROAD {
+                self.image.shadow[p] = 1;
                 for c in &mut self.image.rgb[p * 3..p * 3 + 3] {
                     *c = ((u32::from(*c) * f) >> 8) as u8;
                 }
@@ -561,6 +566,7 @@ impl Renderer {
         let src_rgb = self.image.rgb.clone();
         let src_depth = self.image.depth.clone();
         let src_id = self.image.id.clone();
+        let src_shadow = self.image.shadow.clone();
         for (p, &(su, sv)) in map.iter().enumerate() {
             let (u0, v0) = (su.floor(), sv.floor());
             let (fu, fv) = (su - u0, sv - v0);
@@ -579,6 +585,7 @@ impl Renderer {
             let nearest = at(fu.round(), fv.round());
             self.image.depth[p] = src_depth[nearest];
             self.image.id[p] = src_id[nearest];
+            self.image.shadow[p] = src_shadow[nearest];
         }
     }
 
