@@ -32,7 +32,11 @@ struct Scores {
     /// Landmarks covered by a vehicle but still trusted, with their pixel error.
     dragged: Vec<f64>,
     covered_frames: u64,
+    /// Covered landmark-frames flagged as not trusted.
+    covered_flagged: u64,
     not_good_frames: u64,
+    /// Landmark templates recaptured.
+    recaptures: u32,
 }
 
 impl Scores {
@@ -46,7 +50,30 @@ impl Scores {
     }
 }
 
+/// Half the side of the image square Lucas–Kanade reads around a landmark
+/// (5×5 window at pyramid level 2, with the search's margin), pixels.
+const FOOTPRINT: f64 = 16.0;
+
+/// Whether a vehicle or its shadow is within the tracking footprint of
+/// pixel `(u, v)`: the landmark's appearance is then not the deck's.
+fn disturbed(image: &deckwatch_sim::render::Image, u: f64, v: f64) -> bool {
+    let r = FOOTPRINT as i64;
+    let (cu, cv) = (u.round() as i64, v.round() as i64);
+    (cv - r..=cv + r).any(|y| {
+        (cu - r..=cu + r).any(|x| {
+            let (x, y) = (x.clamp(0, 1279) as usize, y.clamp(0, 719) as usize);
+            let p = y * 1280 + x;
+            image.shadow[p] != 0 || decode_id(image.id[p]).is_some()
+        })
+    })
+}
+
 fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
+    run_frames(scenario, cam, sway, u64::MAX)
+}
+
+/// The first `frames` frames of `scenario` on camera `cam`.
+fn run_frames(scenario: &str, cam: u32, sway: f64, frames: u64) -> Scores {
     let scen = Scenario::preset(scenario).unwrap();
     let motions = scen.motions();
     let rig = Rig::new(cam, 1, sway, 1280, 720).unwrap();
@@ -61,7 +88,7 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
     let mut mapper: Option<DeckMapper> = None;
     let mut scores = Scores::default();
     let mut streak = vec![0u64; cfg.landmarks.len()];
-    for k in 0..scen.frame_count() {
+    for k in 0..scen.frame_count().min(frames) {
         let t = rig.frame_time(k);
         let image = render_frame(&mut renderer, &rig, &motions, &look, 1, k).clone();
         yuv.read_rgb8(RgbSliceU8::new(&image.rgb, (1280, 720)));
@@ -83,8 +110,18 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
         if mapping.quality != Quality::Good {
             scores.not_good_frames += 1;
         }
-        // Landmarks: covered ones must not be trusted at a wrong place; an
-        // uncovered one in view must not stay untrusted for long.
+        let debug = std::env::var("DEBUG_FRAMES").is_ok();
+        if debug {
+            let ids: Vec<&str> = mapping
+                .trusted
+                .iter()
+                .map(|&i| cfg.landmarks[i].id.as_str())
+                .collect();
+            eprintln!("cam{cam:02} frame {k}: trusted {}", ids.join(" "));
+        }
+        // Landmarks: covered ones must not be trusted at a wrong place; one
+        // in view with nothing but deck in its tracking window must not stay
+        // untrusted for long.
         let pose = rig.pose_at(t);
         for (i, l) in cfg.landmarks.iter().enumerate() {
             if unusable.contains(&i) {
@@ -93,6 +130,12 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
             let (px, depth) = rig.pixel(&pose, v3(l.world[0], l.world[1], 0.0));
             let Some((u, v)) = px else { continue };
             let inside = depth > 0.0 && u >= 6.0 && v >= 6.0 && u <= 1273.0 && v <= 713.0;
+            // The tracker needs its whole window in the image.
+            let trackable = depth > 0.0
+                && u >= FOOTPRINT
+                && v >= FOOTPRINT
+                && u <= 1279.0 - FOOTPRINT
+                && v <= 719.0 - FOOTPRINT;
             let id = image.id[v.round() as usize * 1280 + u.round() as usize];
             let covered = inside
                 && (-3..=3).any(|d: i64| {
@@ -106,14 +149,21 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
             let o = &mapping.landmarks[i];
             if covered {
                 scores.covered_frames += 1;
-                if o.state == LandmarkState::Tracked {
+                if o.state != LandmarkState::Tracked {
+                    scores.covered_flagged += 1;
+                } else {
                     let p = o.pixel.unwrap();
-                    scores
-                        .dragged
-                        .push(((f64::from(p.0) - u).powi(2) + (f64::from(p.1) - v).powi(2)).sqrt());
+                    let off = ((f64::from(p.0) - u).powi(2) + (f64::from(p.1) - v).powi(2)).sqrt();
+                    if std::env::var("DEBUG_FRAMES").is_ok() && off > 0.3 {
+                        eprintln!(
+                            "cam{cam:02} frame {k}: covered {} trusted {off:.2} px off (err {:.1}, fb {:.3})",
+                            l.id, o.error, o.fb_error
+                        );
+                    }
+                    scores.dragged.push(off);
                 }
                 streak[i] = 0;
-            } else if inside && o.state != LandmarkState::Tracked {
+            } else if trackable && !disturbed(&image, u, v) && o.state != LandmarkState::Tracked {
                 streak[i] += 1;
                 if streak[i] > scores.longest_unexplained_loss {
                     scores.longest_unexplained_loss = streak[i];
@@ -126,7 +176,6 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
                 streak[i] = 0;
             }
         }
-        let debug = std::env::var("DEBUG_FRAMES").is_ok();
         let mut frame_max: f64 = 0.0;
         for p in pixel_truth(&rig, k, t, &motions, &image) {
             let (Some(u), Some(v)) = (p.u, p.v) else {
@@ -147,7 +196,14 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
             .sqrt();
             scores.points.push((ground, (ex * ex + ey * ey).sqrt(), m2));
             if ground <= 30.0 {
-                frame_max = frame_max.max((ex * ex + ey * ey).sqrt());
+                let e = (ex * ex + ey * ey).sqrt();
+                frame_max = frame_max.max(e);
+                if debug && e > 0.03 {
+                    eprintln!(
+                        "cam{cam:02} frame {k}: point at ({:.2}, {:.2}), pixel ({u:.1}, {v:.1}), {ground:.1} m away: error {:.2} cm, m² {m2:.1}",
+                        p.x, p.y, e * 100.0
+                    );
+                }
             }
         }
         if debug && frame_max > 0.004 {
@@ -162,6 +218,9 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
                 f.sigma
             );
         }
+    }
+    if let Some(m) = &mapper {
+        scores.recaptures = (0..cfg.landmarks.len()).map(|i| m.recaptures(i)).sum();
     }
     scores
 }
@@ -206,7 +265,7 @@ fn check(scenario: &str, results: &[(u32, Scores)]) {
     for (c, s) in results {
         let near = s.near_errors();
         eprintln!(
-            "  cam{c:02}: {} near points, max {:.2} cm; longest unexplained loss {} frames ({}); covered {} landmark-frames, {} still trusted (worst {:.2} px); {} frames not good",
+            "  cam{c:02}: {} near points, max {:.2} cm; longest unexplained loss {} frames ({}); covered {} landmark-frames, {} still trusted (worst {:.2} px); {} frames not good; {} recaptures",
             near.len(),
             percentile(near, 1.0) * 100.0,
             s.longest_unexplained_loss,
@@ -214,9 +273,31 @@ fn check(scenario: &str, results: &[(u32, Scores)]) {
             s.covered_frames,
             s.dragged.len(),
             percentile(s.dragged.clone(), 1.0),
-            s.not_good_frames
+            s.not_good_frames,
+            s.recaptures
         );
     }
+    if std::env::var("DEBUG_BINS").is_ok() {
+        for (c, s) in results {
+            let line: Vec<String> = (0..8)
+                .map(|b| {
+                    let bin: Vec<f64> = s
+                        .points
+                        .iter()
+                        .filter(|p| p.0 >= 10.0 * b as f64 && p.0 < 10.0 * (b + 1) as f64)
+                        .map(|p| p.2)
+                        .collect();
+                    let ok = bin.iter().filter(|&&m| m < CHI2_90).count();
+                    format!("{ok}/{}", bin.len())
+                })
+                .collect();
+            eprintln!(
+                "  cam{c:02} within the 90 % ellipse by 10 m bin: {}",
+                line.join(" ")
+            );
+        }
+    }
+    let mut failures = Vec::new();
     for lo in (0..80).step_by(10) {
         let bin: Vec<f64> = all
             .iter()
@@ -227,19 +308,23 @@ fn check(scenario: &str, results: &[(u32, Scores)]) {
             continue;
         }
         let share = bin.iter().filter(|&&m| m < CHI2_90).count() as f64 / bin.len() as f64;
+        let q90 = percentile(bin.clone(), 0.9);
         eprintln!(
-            "  {lo}–{} m: {} points, {:.1} % within the 90 % ellipse",
+            "  {lo}–{} m: {} points, {:.1} % within the 90 % ellipse (it would take {:.2}× the covariance's σ)",
             lo + 10,
             bin.len(),
-            share * 100.0
+            share * 100.0,
+            (q90 / CHI2_90).sqrt()
         );
-        assert!(
-            share >= 0.9,
-            "{scenario}: at {lo}–{} m only {:.1} % of errors inside the covariance's 90 % ellipse",
-            lo + 10,
-            share * 100.0
-        );
+        if share < 0.9 {
+            failures.push(format!(
+                "{scenario}: at {lo}–{} m only {:.1} % of errors inside the covariance's 90 % ellipse",
+                lo + 10,
+                share * 100.0
+            ));
+        }
     }
+    assert!(failures.is_empty(), "{}", failures.join("; "));
     assert!(
         near.len() > 500,
         "{scenario}: too few near points ({})",
@@ -261,15 +346,15 @@ fn check(scenario: &str, results: &[(u32, Scores)]) {
     }
 }
 
+/// The acceptance test of phase 1 (≈ 2 min on 2 cores).
 #[test]
-#[ignore = "acceptance test of phase 1, not yet met: run with --ignored (see node/README.md)"]
 fn t07_all_cameras_with_sway() {
     let cams: Vec<u32> = (0..CAMERA_COUNT as u32).collect();
     check("t07", &run_all("t07", &cams, DEFAULT_SWAY_DEG));
 }
 
+/// The acceptance test of phase 1 with a lane change (≈ 4 min on 2 cores).
 #[test]
-#[ignore = "acceptance test of phase 1, not yet met: run with --ignored (see node/README.md)"]
 fn t13_all_cameras_with_sway() {
     let cams: Vec<u32> = (0..CAMERA_COUNT as u32).collect();
     check("t13", &run_all("t13", &cams, DEFAULT_SWAY_DEG));
@@ -290,6 +375,43 @@ fn without_sway_the_near_range_error_is_below_a_centimetre() {
         max * 100.0
     );
     assert!(max < 0.01, "max near-range error {max} m without sway");
+}
+
+/// Camera 0 while the truck enters: it drives between the camera and the
+/// far (south) row of landmarks and hides all of them for a while, and
+/// covers near ones of the north row. The covered landmarks must be flagged,
+/// and the mapping from the rest must stay within the near-range bounds.
+#[test]
+fn a_truck_covering_landmarks_is_flagged_and_the_mapping_holds() {
+    let s = run_frames("t07", 0, DEFAULT_SWAY_DEG, 40);
+    let near = s.near_errors();
+    let (p95, max) = (
+        percentile(near.clone(), 0.95),
+        percentile(near.clone(), 1.0),
+    );
+    eprintln!(
+        "cam00 frames 0–39: {} covered landmark-frames, {} flagged, {} trusted (worst {:.2} px); {} near points, p95 {:.2} cm, max {:.2} cm",
+        s.covered_frames,
+        s.covered_flagged,
+        s.dragged.len(),
+        percentile(s.dragged.clone(), 1.0),
+        near.len(),
+        p95 * 100.0,
+        max * 100.0
+    );
+    assert!(
+        s.covered_frames >= 200,
+        "only {} covered landmark-frames",
+        s.covered_frames
+    );
+    assert!(
+        s.dragged.iter().all(|&e| e < 1.0),
+        "covered landmarks trusted off their place: {:?} px",
+        s.dragged
+    );
+    assert!(near.len() > 100, "{} near points", near.len());
+    assert!(p95 <= 0.02, "p95 {p95} m");
+    assert!(max <= 0.05, "max {max} m");
 }
 
 #[test]

@@ -8,7 +8,9 @@
 //!    (errors live in pixels, so that is where the fit minimises them);
 //! 3. every other landmark is looked for where that homography predicts
 //!    it, and re-admitted if it passes the checks; the fit is redone;
-//! 4. the quality is judged: [`Quality::Good`] with at least
+//! 4. landmarks untrusted for `recapture_after` frames although a good
+//!    mapping sees them get a new template (see [`super::tracker`]);
+//! 5. the quality is judged: [`Quality::Good`] with at least
 //!    `min_landmarks_good` landmarks and an RMS residual within
 //!    `max_rms_good_px`; [`Quality::Degraded`] with fewer (≥ 4) or a higher
 //!    residual, or when the last good mapping is held because fewer than 4
@@ -21,9 +23,9 @@
 use deckwatch_proto::{CameraConfig, Distortion, Intrinsics};
 
 use super::homography::{fit, FitOptions};
-use super::pose::PoseFit;
+use super::pose::{PoseFit, PoseMotion, PosePrior};
 use super::pyramid::Gray;
-use super::tracker::{LandmarkState, LandmarkTracker, Observation, TrackerParams};
+use super::tracker::{LandmarkState, LandmarkTracker, Observation, Recapture, TrackerParams};
 use super::undistort::{undistort_jacobian, undistort_pixel, DEFAULT_ITERATIONS};
 use super::DeckError;
 
@@ -50,6 +52,26 @@ pub struct MapperParams {
     /// landmark), 2 for four-corner landmarks; 2.5 holds the 90 % ellipse
     /// on the test bridge (2 held 87 % of near-range errors).
     pub sigma_scale: f64,
+    /// How fast the camera may turn (1σ, degrees per second) and its centre
+    /// move (1σ, m/s): the spread of the prior each frame's pose fit starts
+    /// from (the previous frame's pose). Generous for a pole in gusts.
+    pub sway_rate_deg_s: f64,
+    pub mount_speed_m_s: f64,
+    /// Registration noise common to all landmarks of a frame (1σ, pixels),
+    /// added to every mapped pixel's covariance. Lucas–Kanade's sub-pixel
+    /// bias depends on the fractional part of the displacement, which sway
+    /// gives every landmark alike: the fit absorbs it (the residuals do not
+    /// show it) and it moves every mapped point as a pixel error would,
+    /// which matters at range, where a pixel spans decimetres.
+    pub common_mode_px: f64,
+    /// Recapture a landmark's template after this many frames untrusted…
+    pub recapture_after: u64,
+    /// …where the mapping predicts it to within this (1σ, pixels)…
+    pub recapture_max_sigma_px: f64,
+    /// …once a candidate has stayed within `recapture_max_gap_px` of the
+    /// prediction for this many frames.
+    pub recapture_confirm: u32,
+    pub recapture_max_gap_px: f32,
 }
 
 impl Default for MapperParams {
@@ -61,6 +83,13 @@ impl Default for MapperParams {
             max_rms_good_px: 0.5,
             max_hold_frames: 30,
             sigma_scale: 2.5,
+            sway_rate_deg_s: 3.0,
+            mount_speed_m_s: 0.15,
+            common_mode_px: 0.06,
+            recapture_after: 15,
+            recapture_max_sigma_px: 0.3,
+            recapture_confirm: 5,
+            recapture_max_gap_px: 0.3,
         }
     }
 }
@@ -90,6 +119,7 @@ pub struct DeckMapping {
     pub trusted: Vec<usize>,
     intrinsics: Intrinsics,
     distortion: Distortion,
+    common_mode_px: f64,
 }
 
 impl DeckMapping {
@@ -115,7 +145,10 @@ impl DeckMapping {
             return None;
         }
         let ju = undistort_jacobian(&self.intrinsics, &self.distortion, u, v);
-        let sp = mat_mul(&mat_mul(&ju, &pixel_cov), &transpose(&ju));
+        let mut sp = mat_mul(&mat_mul(&ju, &pixel_cov), &transpose(&ju));
+        let c2 = self.common_mode_px * self.common_mode_px;
+        sp[0][0] += c2;
+        sp[1][1] += c2;
         let (sg, jg) = f.propagate(w);
         // w solves G(w) = p: dw = (∂G/∂w)⁻¹ (dp − dG).
         let a = inverse2(&jg)?;
@@ -157,6 +190,8 @@ pub struct DeckMapper {
     tracker: LandmarkTracker,
     intrinsics: Intrinsics,
     distortion: Distortion,
+    /// Allowed motion per frame.
+    motion: PoseMotion,
     frame: u64,
     last_fit: Option<(PoseFit, u64)>,
     /// Landmarks trusted in the previous frame.
@@ -178,7 +213,13 @@ impl DeckMapper {
             )));
         }
         let tracker = LandmarkTracker::new(first, &camera.landmarks, params.tracker);
+        // The camera config's validation guarantees a positive frame rate.
+        let motion = PoseMotion {
+            rotation: params.sway_rate_deg_s.to_radians() / camera.fps,
+            position: params.mount_speed_m_s / camera.fps,
+        };
         Ok(Self {
+            motion,
             trusted: vec![true; tracker.len()],
             tracker,
             params,
@@ -194,9 +235,10 @@ impl DeckMapper {
         self.tracker.untrusted_frames(i)
     }
 
-    /// Landmarks whose first-frame window cannot be tracked at all (outside
-    /// the image, or textureless: too small or too faint at this range), by
-    /// index: a node reports them at start-up; they are never used.
+    /// Landmarks whose template window cannot be tracked at all (outside
+    /// the image, or textureless: too small or too faint at this range, or
+    /// covered by something plain), by index: a node reports them at
+    /// start-up. They are used once a recapture finds them trackable.
     pub fn unusable_landmarks(&self) -> Vec<usize> {
         (0..self.tracker.len())
             .filter(|&i| !self.tracker.usable(i))
@@ -225,12 +267,21 @@ impl DeckMapper {
         Some(((xd * k.fx + k.cx) as f32, (yd * k.fy + k.cy) as f32))
     }
 
+    /// The prior for this frame's pose: the last fit, widened by the motion
+    /// allowed since.
+    fn prior(&self) -> Option<PosePrior> {
+        let (f, at) = self.last_fit.as_ref()?;
+        f.predict(&self.motion, self.frame - at)
+    }
+
     /// A robust homography picks the inliers among the tracked landmarks;
-    /// the calibrated pose is then fitted to those.
+    /// the calibrated pose is then fitted to those (with the previous
+    /// frame's pose as prior), and landmarks the pose does not explain are
+    /// rejected in turn until the set is stable.
     fn fit_trusted(&self, obs: &mut [Observation]) -> Option<(PoseFit, Vec<usize>)> {
         let idx: Vec<usize> = obs
             .iter()
-            .filter(|o| o.state == LandmarkState::Tracked)
+            .filter(|o| o.state == LandmarkState::Tracked && o.pixel.is_some())
             .map(|o| o.index)
             .collect();
         if idx.len() < 4 {
@@ -243,27 +294,107 @@ impl DeckMapper {
             .map(|p| self.undistorted(p))
             .collect();
         let f = fit(&src, &dst, &self.params.fit).ok()?;
+        let mut inliers = f.inliers.clone();
+        let prior = self.prior();
+        let opts = &self.params.fit;
+        let mut pose = None;
+        for _round in 0..4 {
+            let used: Vec<usize> = (0..idx.len()).filter(|&k| inliers[k]).collect();
+            if used.len() < 4 {
+                break;
+            }
+            let ws: Vec<[f64; 2]> = used.iter().map(|&k| src[k]).collect();
+            let ps: Vec<[f64; 2]> = used.iter().map(|&k| dst[k]).collect();
+            let p = PoseFit::refine(
+                &self.intrinsics,
+                &ws,
+                &ps,
+                &f.h,
+                opts.sigma_floor,
+                self.params.sigma_scale,
+                prior.as_ref(),
+            )
+            .ok()?;
+            // Residuals of every tracked landmark under this pose.
+            let res: Vec<f64> = (0..idx.len())
+                .map(|k| {
+                    p.h.map(src[k]).map_or(f64::INFINITY, |m| {
+                        ((m[0] - dst[k][0]).powi(2) + (m[1] - dst[k][1]).powi(2)).sqrt()
+                    })
+                })
+                .collect();
+            let mut r: Vec<f64> = used.iter().map(|&k| res[k]).collect();
+            r.sort_by(f64::total_cmp);
+            let thr = if opts.reject_sigmas > 0.0 {
+                (opts.reject_sigmas * 1.4826 * r[r.len() / 2]).max(opts.reject_floor)
+            } else {
+                f64::INFINITY
+            };
+            let next: Vec<bool> = res.iter().map(|&e| e <= thr).collect();
+            let stable = next == inliers;
+            pose = Some((p, inliers.clone()));
+            if stable {
+                break;
+            }
+            inliers = next;
+        }
+        let (pose, inliers) = pose?;
         let mut used = Vec::new();
-        let (mut ws, mut ps) = (Vec::new(), Vec::new());
         for (k, &i) in idx.iter().enumerate() {
-            if f.inliers[k] {
+            if inliers[k] {
                 used.push(i);
-                ws.push(src[k]);
-                ps.push(dst[k]);
             } else {
                 obs[i].state = LandmarkState::Occluded;
             }
         }
-        let pose = PoseFit::refine(
-            &self.intrinsics,
-            &ws,
-            &ps,
-            &f.h,
-            self.params.fit.sigma_floor,
-            self.params.sigma_scale,
-        )
-        .ok()?;
         Some((pose, used))
+    }
+
+    /// Recapture steps for the landmarks untrusted for long, in view of a
+    /// good fit.
+    fn recapture(&mut self, frame: Gray<'_>, f: &PoseFit, obs: &[Observation]) {
+        let margin = 16.0;
+        let (w, h) = (frame.width as f32, frame.height as f32);
+        let mut image = None;
+        for o in obs {
+            let i = o.index;
+            if o.state == LandmarkState::Tracked
+                || self.tracker.untrusted_frames(i) < self.params.recapture_after
+            {
+                continue;
+            }
+            let world = self.tracker.world(i);
+            if !f.in_front(world) {
+                continue;
+            }
+            let Some(at) = self.predict(f, i) else {
+                continue;
+            };
+            if at.0 < margin || at.1 < margin || at.0 > w - 1.0 - margin || at.1 > h - 1.0 - margin
+            {
+                continue;
+            }
+            let (c, _) = f.propagate(world);
+            if (c[0][0] + c[1][1]).sqrt() > self.params.recapture_max_sigma_px {
+                continue;
+            }
+            let r = self.tracker.recapture(
+                i,
+                frame,
+                &mut image,
+                at,
+                self.params.recapture_max_gap_px,
+                self.params.recapture_confirm,
+            );
+            if r == Recapture::Adopted {
+                self.trusted[i] = true;
+            }
+        }
+    }
+
+    /// How often landmark `i`'s template has been recaptured.
+    pub fn recaptures(&self, i: usize) -> u32 {
+        self.tracker.recaptures(i)
     }
 
     /// Maps one frame.
@@ -285,6 +416,7 @@ impl DeckMapper {
                         state: LandmarkState::OutOfView,
                         fb_error: f32::INFINITY,
                         error: f32::INFINITY,
+                        original: false,
                     }
                 }
             })
@@ -316,6 +448,12 @@ impl DeckMapper {
             .iter()
             .map(|o| o.state == LandmarkState::Tracked)
             .collect();
+        if let Some((f, used)) = &fitted {
+            if used.len() >= self.params.min_landmarks_good && f.rms <= self.params.max_rms_good_px
+            {
+                self.recapture(frame, f, &obs);
+            }
+        }
         let frame_no = self.frame;
         self.frame += 1;
         let (fit, held, trusted, quality) = match fitted {
@@ -353,6 +491,7 @@ impl DeckMapper {
             trusted,
             intrinsics: self.intrinsics,
             distortion: self.distortion,
+            common_mode_px: self.params.common_mode_px,
         }
     }
 }

@@ -9,14 +9,24 @@
 //! - Lucas–Kanade converged inside the image on a textured window,
 //! - the windows match (mean absolute difference ≤ `max_error` grey levels:
 //!   a truck over the landmark changes it completely),
-//! - tracking back from the new position into the first frame returns to
-//!   the template's pixel within `max_fb_error` (forward–backward check), and
+//! - tracking back from the new position into the frame the template was
+//!   cut from returns to the template's pixel within `max_fb_error` (forward–backward check), and
 //! - when a prediction is given (from the other landmarks' homography), the
 //!   new position is within `max_prediction_gap` of it.
 //!
 //! Otherwise the landmark is flagged [`LandmarkState::Occluded`] (in view
 //! but not trusted) or [`LandmarkState::OutOfView`], and it is re-acquired
 //! from the prediction as soon as the checks pass again.
+//!
+//! A template can be wrong from the start — a vehicle stood on the landmark
+//! in the first frame — or go stale (a new shadow, a repainted marking).
+//! Such a landmark never passes the checks again although the deck around
+//! it is plainly visible, so it can be *recaptured*: where a good mapping
+//! predicts it, a candidate template is cut from the frame and adopted once
+//! it has stayed put on the deck for a number of frames (a vehicle or its
+//! shadow moves on and resets the candidate). See [`LandmarkTracker::recapture`].
+
+use std::sync::Arc;
 
 use deckwatch_proto::Landmark;
 
@@ -69,17 +79,33 @@ pub struct Observation {
     /// Forward–backward error and window mismatch of the track.
     pub fb_error: f32,
     pub error: f32,
+    /// Tracked with the first-frame template although a recaptured one is
+    /// in use (the landmark returns to it).
+    pub original: bool,
+}
+
+/// A landmark's appearance: its template, the frame it was cut from and
+/// where (the backward check tracks into that frame).
+#[derive(Debug, Clone)]
+struct Appearance {
+    template: PointTemplate,
+    image: Arc<Vec<u8>>,
+    at: (f32, f32),
 }
 
 #[derive(Debug, Clone)]
 struct Track {
     id: String,
     world: [f64; 2],
-    first: (f32, f32),
-    template: PointTemplate,
+    appearance: Appearance,
     last: Option<(f32, f32)>,
     /// Consecutive frames not trusted.
     untrusted_frames: u64,
+    /// A recapture in progress and the frames it has held still.
+    candidate: Option<(Appearance, u32)>,
+    /// The first-frame appearance, while a recaptured one is in use.
+    original: Option<Appearance>,
+    recaptures: u32,
 }
 
 /// Tracks a camera's landmarks frame after frame.
@@ -87,15 +113,28 @@ struct Track {
 pub struct LandmarkTracker {
     params: TrackerParams,
     tracks: Vec<Track>,
-    first_frame: Vec<u8>,
     width: usize,
     height: usize,
+}
+
+/// How a recapture attempt went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Recapture {
+    /// The window there cannot be tracked (textureless, at the border).
+    Unusable,
+    /// A candidate was started, or restarted because it moved.
+    Started,
+    /// The candidate held still for this many frames.
+    Holding(u32),
+    /// The candidate is now the landmark's template.
+    Adopted,
 }
 
 impl LandmarkTracker {
     /// Takes each landmark's appearance from the first frame at its
     /// configured pixel.
     pub fn new(first: Gray<'_>, landmarks: &[Landmark], params: TrackerParams) -> Self {
+        let image = Arc::new(first.data.to_vec());
         let tracks = landmarks
             .iter()
             .map(|l| {
@@ -103,17 +142,22 @@ impl LandmarkTracker {
                 Track {
                     id: l.id.clone(),
                     world: [l.world[0], l.world[1]],
-                    first: p,
-                    template: PointTemplate::new(first, p, &params.lk),
+                    appearance: Appearance {
+                        template: PointTemplate::new(first, p, &params.lk),
+                        image: Arc::clone(&image),
+                        at: p,
+                    },
                     last: Some(p),
                     untrusted_frames: 0,
+                    candidate: None,
+                    original: None,
+                    recaptures: 0,
                 }
             })
             .collect();
         Self {
             params,
             tracks,
-            first_frame: first.data.to_vec(),
             width: first.width,
             height: first.height,
         }
@@ -137,9 +181,14 @@ impl LandmarkTracker {
         self.tracks[i].world
     }
 
-    /// Whether landmark `i`'s first-frame window can be tracked at all.
+    /// Whether landmark `i`'s template window can be tracked at all.
     pub fn usable(&self, i: usize) -> bool {
-        self.tracks[i].template.is_usable()
+        self.tracks[i].appearance.template.is_usable()
+    }
+
+    /// How often landmark `i`'s template has been recaptured.
+    pub fn recaptures(&self, i: usize) -> u32 {
+        self.tracks[i].recaptures
     }
 
     /// Frames in a row that landmark `i` has not been trusted.
@@ -148,7 +197,10 @@ impl LandmarkTracker {
     }
 
     /// Tracks landmark `i` into `frame` from `guess` (default: where it was
-    /// last trusted), checking against `prediction` if given.
+    /// last trusted), checking against `prediction` if given. A recaptured
+    /// landmark whose current template fails is tried with its first-frame
+    /// template too (a recapture made under a passing shadow goes stale
+    /// when the shadow does).
     pub fn observe(
         &self,
         i: usize,
@@ -157,8 +209,32 @@ impl LandmarkTracker {
         prediction: Option<(f32, f32)>,
     ) -> Observation {
         let t = &self.tracks[i];
-        let guess = guess.or(t.last).unwrap_or(t.first);
-        let fwd = track(&t.template, frame, Some(guess));
+        let obs = self.observe_with(i, &t.appearance, frame, guess, prediction);
+        match &t.original {
+            Some(original) if obs.state != LandmarkState::Tracked => {
+                let mut o = self.observe_with(i, original, frame, guess, prediction);
+                if o.state == LandmarkState::Tracked {
+                    o.original = true;
+                    o
+                } else {
+                    obs
+                }
+            }
+            _ => obs,
+        }
+    }
+
+    fn observe_with(
+        &self,
+        i: usize,
+        a: &Appearance,
+        frame: Gray<'_>,
+        guess: Option<(f32, f32)>,
+        prediction: Option<(f32, f32)>,
+    ) -> Observation {
+        let t = &self.tracks[i];
+        let guess = guess.or(t.last).unwrap_or(a.at);
+        let fwd = track(&a.template, frame, Some(guess));
         let mut obs = Observation {
             index: i,
             id: t.id.clone(),
@@ -167,6 +243,7 @@ impl LandmarkTracker {
             state: LandmarkState::OutOfView,
             fb_error: f32::INFINITY,
             error: fwd.error,
+            original: false,
         };
         if fwd.status.is_err() {
             return obs;
@@ -183,17 +260,16 @@ impl LandmarkTracker {
                 return obs;
             }
         }
-        // Backward: from the new position into the first frame.
-        let Some(first) = Gray::new(self.width, self.height, &self.first_frame) else {
+        // Backward: from the new position into the template's frame.
+        let Some(reference) = Gray::new(self.width, self.height, &a.image) else {
             return obs;
         };
         let back_t = PointTemplate::new(frame, fwd.point, &self.params.lk);
-        let back = track(&back_t, first, Some(t.first));
+        let back = track(&back_t, reference, Some(a.at));
         if back.status.is_err() {
             return obs;
         }
-        obs.fb_error =
-            ((back.point.0 - t.first.0).powi(2) + (back.point.1 - t.first.1).powi(2)).sqrt();
+        obs.fb_error = ((back.point.0 - a.at.0).powi(2) + (back.point.1 - a.at.1).powi(2)).sqrt();
         if obs.fb_error <= self.params.max_fb_error {
             obs.state = LandmarkState::Tracked;
         }
@@ -202,15 +278,72 @@ impl LandmarkTracker {
 
     /// Records the outcome of a frame for landmark `i`.
     pub fn commit(&mut self, obs: &Observation) {
-        if !self.usable(obs.index) {
-            return;
-        }
         let t = &mut self.tracks[obs.index];
         if obs.state == LandmarkState::Tracked {
             t.last = obs.pixel;
             t.untrusted_frames = 0;
+            t.candidate = None;
+            if obs.original {
+                if let Some(original) = t.original.take() {
+                    t.appearance = original;
+                }
+            }
         } else {
             t.untrusted_frames += 1;
         }
+    }
+
+    /// One step of recapturing landmark `i` at `at`, where a good mapping
+    /// puts it in `frame`. A candidate template is cut there; in each later
+    /// frame it must track to within `max_gap` pixels of the prediction
+    /// with a window mismatch within `max_error` (static on the deck);
+    /// after `confirm` such frames it replaces the landmark's template.
+    /// `image` is this frame's copy, shared by every candidate cut from it
+    /// (made on first use).
+    pub fn recapture(
+        &mut self,
+        i: usize,
+        frame: Gray<'_>,
+        image: &mut Option<Arc<Vec<u8>>>,
+        at: (f32, f32),
+        max_gap: f32,
+        confirm: u32,
+    ) -> Recapture {
+        let params = self.params;
+        let t = &mut self.tracks[i];
+        if let Some((cand, held)) = &mut t.candidate {
+            let r = track(&cand.template, frame, Some(at));
+            let gap = ((r.point.0 - at.0).powi(2) + (r.point.1 - at.1).powi(2)).sqrt();
+            if r.status.is_ok() && r.error <= params.max_error && gap <= max_gap {
+                *held += 1;
+                if *held < confirm {
+                    return Recapture::Holding(*held);
+                }
+                if let Some((cand, _)) = t.candidate.take() {
+                    let previous = std::mem::replace(&mut t.appearance, cand);
+                    t.original.get_or_insert(previous);
+                    t.last = Some(r.point);
+                    t.recaptures += 1;
+                }
+                return Recapture::Adopted;
+            }
+        }
+        let template = PointTemplate::new(frame, at, &params.lk);
+        if !template.is_usable() {
+            t.candidate = None;
+            return Recapture::Unusable;
+        }
+        let image = image
+            .get_or_insert_with(|| Arc::new(frame.data.to_vec()))
+            .clone();
+        t.candidate = Some((
+            Appearance {
+                template,
+                image,
+                at,
+            },
+            0,
+        ));
+        Recapture::Started
     }
 }
