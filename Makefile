@@ -1,6 +1,8 @@
 # The two commands of the README. Each installs what it needs first.
 
 DEMO_OUT ?= out/demo-t07
+# The ONNX Runtime library deploy/install-deps.sh fetches (the inference tests load it).
+export DECKWATCH_ORT_LIB ?= $(CURDIR)/.deps/onnxruntime/libonnxruntime.so.1.31.1
 
 .PHONY: demo test deps
 

@@ -5,7 +5,14 @@
 #   nasm      assembly paths of the bundled OpenH264 (optional: without it
 #             the C paths are built, slower)
 #   rustfmt, clippy   toolchain components used by `make test`
+#   ONNX Runtime      libonnxruntime.so from the PyPI wheel (onnxruntime
+#             1.31.1, the API `ort` 2.0.0-rc.15 targets) into
+#             .deps/onnxruntime/ of the repository; the node loads it at run
+#             time from the path in its config (tests: $DECKWATCH_ORT_LIB)
 set -uo pipefail
+
+ORT_VERSION=1.31.1
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 
 say() { printf 'install-deps: %s\n' "$*" >&2; }
 
@@ -40,5 +47,22 @@ if command -v rustup >/dev/null 2>&1; then
   for comp in rustfmt clippy; do
     rustup component list --installed 2>/dev/null | grep -q "^$comp" || rustup component add "$comp" >/dev/null 2>&1 || say "could not add $comp"
   done
+fi
+ort_lib="$ROOT/.deps/onnxruntime/libonnxruntime.so.$ORT_VERSION"
+if [ ! -f "$ort_lib" ]; then
+  say "fetching ONNX Runtime $ORT_VERSION (PyPI wheel onnxruntime==$ORT_VERSION)"
+  tmp="$(mktemp -d)"
+  if python3 -m pip download --quiet --no-deps --only-binary=:all: -d "$tmp" "onnxruntime==$ORT_VERSION" >/dev/null 2>&1; then
+    mkdir -p "$(dirname "$ort_lib")"
+    python3 - "$tmp" "$ort_lib" <<'PY'
+import sys, zipfile, pathlib
+wheel = next(pathlib.Path(sys.argv[1]).glob("onnxruntime-*.whl"))
+with zipfile.ZipFile(wheel) as z:
+    name = next(n for n in z.namelist() if n.startswith("onnxruntime/capi/libonnxruntime.so"))
+    pathlib.Path(sys.argv[2]).write_bytes(z.read(name))
+PY
+  fi
+  rm -rf "$tmp"
+  [ -f "$ort_lib" ] || { say "could not fetch ONNX Runtime: inference tests will fail (need python3 -m pip and PyPI)"; exit 1; }
 fi
 exit 0

@@ -6,5 +6,11 @@
 //!   the fixed landmarks with pyramidal Lucas–Kanade optical flow and
 //!   solving, every frame, the homography from pixels to deck (FE)
 //!   coordinates, with its uncertainty and a quality state.
+//! - [`detect`]: YOLOv8 models through ONNX Runtime (loaded at run time
+//!   from a configured `libonnxruntime.so`): letterboxing, decoding, NMS,
+//!   masks.
+//! - [`tires`]: tire contact points from the tire masks.
 
 pub mod deck;
+pub mod detect;
+pub mod tires;

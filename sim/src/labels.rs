@@ -334,7 +334,7 @@ pub fn write_scene(job: &LabelJob, index: u64) -> Result<LabelStats> {
         scene.noise_seed,
     );
     let (w, h) = (image.width, image.height);
-    let split = if index % job.val_every == 0 {
+    let split = if index.is_multiple_of(job.val_every) {
         "val"
     } else {
         "train"
