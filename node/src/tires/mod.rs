@@ -1,0 +1,6 @@
+//! Phase 3, the geometry side: from a tire's mask to its contact point.
+//!
+//! - [`contact`]: the contact point of a tire mask with the road (the
+//!   support point of the mask across the travel direction, sub-pixel).
+
+pub mod contact;
