@@ -36,8 +36,13 @@ SCENES = 800
 WIDTH, HEIGHT = 1280, 720
 VAL_EVERY = 10
 
-VEHICLE = dict(name="vehicle-det", cfg="yolov8n.yaml", data="vehicles", imgsz=320, epochs=25, batch=16)
-TIRE = dict(name="tire-seg", cfg="yolov8n-seg.yaml", data="tires", imgsz=160, epochs=30, batch=16)
+# Training runs in stages: stage 1 from the yaml (random weights), every
+# later stage a fresh schedule (warm-up, decay, mosaic closing) that starts
+# from the previous stage's last weights. A stage is one ultralytics run
+# (resumable on its own); stages let a CPU-bound budget be spent in pieces
+# without changing what an earlier, already-exported stage was.
+VEHICLE = dict(name="vehicle-det", cfg="yolov8n.yaml", data="vehicles", imgsz=320, stages=[25, 20], batch=16)
+TIRE = dict(name="tire-seg", cfg="yolov8n-seg.yaml", data="tires", imgsz=160, stages=[30, 25], batch=16)
 SEED = 0
 
 
@@ -97,8 +102,23 @@ def model_spec(which: str) -> dict:
     return {"vehicle": VEHICLE, "tire": TIRE}[which]
 
 
-def run_dir(spec: dict) -> Path:
-    return work_dir() / "runs" / spec["name"]
+def run_dir(spec: dict, stage: int | None = None) -> Path:
+    """The run directory of a stage (1-based; default: the last stage)."""
+    stage = len(spec["stages"]) if stage is None else stage
+    suffix = "" if stage == 1 else f"-s{stage}"
+    return work_dir() / "runs" / (spec["name"] + suffix)
+
+
+def final_weights(spec: dict) -> Path:
+    return run_dir(spec) / "weights" / "last.pt"
+
+
+def stage_done(run: Path, epochs: int) -> bool:
+    """A stage is done when its results table has all its epochs."""
+    results = run / "results.csv"
+    if not results.exists():
+        return False
+    return len(results.read_text().strip().splitlines()) - 1 >= epochs
 
 
 def step_train(args) -> None:
@@ -107,20 +127,31 @@ def step_train(args) -> None:
 
     for which in args.models:
         spec = model_spec(which)
-        last = run_dir(spec) / "weights" / "last.pt"
-        if last.exists() and not args.restart:
-            log(f"{spec['name']}: resuming from {last}")
-            YOLO(str(last)).train(resume=True)
-            continue
-        log(f"{spec['name']}: training {spec['cfg']} at {spec['imgsz']} px for {spec['epochs']} epochs")
-        model = YOLO(spec["cfg"])
-        model.train(
-            data=str(work_dir() / "data" / spec["data"] / "data.yaml"),
-            imgsz=spec["imgsz"], epochs=spec["epochs"], batch=spec["batch"],
-            device=args.device, workers=0, amp=False, pretrained=False, seed=SEED, deterministic=True,
-            project=str(work_dir() / "runs"), name=spec["name"], exist_ok=True,
-            plots=False, val=False, verbose=False,
-        )
+        for stage, epochs in enumerate(spec["stages"], start=1):
+            run = run_dir(spec, stage)
+            last = run / "weights" / "last.pt"
+            if stage_done(run, epochs) and not args.restart:
+                log(f"{spec['name']} stage {stage}: done ({epochs} epochs)")
+                continue
+            if last.exists() and not args.restart:
+                log(f"{spec['name']} stage {stage}: resuming from {last}")
+                YOLO(str(last)).train(resume=True)
+                continue
+            # `pretrained` is what ultralytics initialises the weights from:
+            # nothing (random) for stage 1, the previous stage's for the rest.
+            if stage == 1:
+                start, init = spec["cfg"], False
+            else:
+                start = str(run_dir(spec, stage - 1) / "weights" / "last.pt")
+                init = start
+            log(f"{spec['name']} stage {stage}: {epochs} epochs at {spec['imgsz']} px from {start}")
+            YOLO(start).train(
+                data=str(work_dir() / "data" / spec["data"] / "data.yaml"),
+                imgsz=spec["imgsz"], epochs=epochs, batch=spec["batch"],
+                device=args.device, workers=0, amp=False, pretrained=init, seed=SEED, deterministic=True,
+                project=str(work_dir() / "runs"), name=run.name, exist_ok=True,
+                plots=False, val=False, verbose=False,
+            )
 
 
 def step_val(args) -> None:
@@ -131,11 +162,11 @@ def step_val(args) -> None:
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
     for which in args.models:
         spec = model_spec(which)
-        weights = run_dir(spec) / "weights" / "last.pt"
+        weights = final_weights(spec)
         r = YOLO(str(weights)).val(
             data=str(work_dir() / "data" / spec["data"] / "data.yaml"), imgsz=spec["imgsz"], batch=spec["batch"],
             device=args.device, workers=0, split="val", plots=False, verbose=False,
-            project=str(work_dir() / "runs"), name=spec["name"] + "-val", exist_ok=True,
+            project=str(work_dir() / "runs"), name=run_dir(spec).name + "-val", exist_ok=True,
         )
         m = {"box": {"P": r.box.mp, "R": r.box.mr, "mAP50": r.box.map50, "mAP50-95": r.box.map}}
         if hasattr(r, "seg"):
@@ -154,7 +185,7 @@ def step_export(args) -> None:
 
     for which in args.models:
         spec = model_spec(which)
-        weights = run_dir(spec) / "weights" / "last.pt"
+        weights = final_weights(spec)
         out = YOLO(str(weights)).export(format="onnx", imgsz=spec["imgsz"], simplify=True, dynamic=False)
         dest = MODELS / f"{spec['name']}.onnx"
         shutil.copyfile(out, dest)
@@ -164,25 +195,60 @@ def step_export(args) -> None:
 # ---------------------------------------------------------------- check step
 
 
-def letterbox(img, size):
-    import cv2
+def letterbox(rgb, size):
+    """Letterboxes an RGB uint8 image into a [1, 3, size, size] float32 tensor.
+
+    The rule is deckwatch's (node/src/detect/yolo.rs), exactly: scale
+    s = min(size/w, size/h), resized size floor(w*s + 0.5) x floor(h*s + 0.5)
+    centred (floor) on grey 114, bilinear samples at (x + 0.5) * w/w' - 0.5
+    clamped to the image, RGB / 255, in float32 with the same operation order,
+    so that the Rust node feeds the model the same tensor."""
+    import math
     import numpy as np
 
-    h, w = img.shape[:2]
-    s = min(size / h, size / w)
-    nh, nw = round(h * s), round(w * s)
-    resized = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_LINEAR)
-    top, left = (size - nh) // 2, (size - nw) // 2
-    out = np.full((size, size, 3), 114, dtype=np.uint8)
+    h, w = rgb.shape[:2]
+    s = min(size / w, size / h)
+    nw = min(max(int(math.floor(w * s + 0.5)), 1), size)
+    nh = min(max(int(math.floor(h * s + 0.5)), 1), size)
+    left, top = (size - nw) // 2, (size - nh) // 2
+
+    def taps(n_dst, n_src):
+        ratio = np.float32(n_src) / np.float32(n_dst)
+        src = ((np.arange(n_dst, dtype=np.float32) + np.float32(0.5)) * ratio - np.float32(0.5))
+        src = np.clip(src, np.float32(0), np.float32(n_src - 1))
+        i0 = np.floor(src).astype(np.int64)
+        return i0, np.minimum(i0 + 1, n_src - 1), (src - i0.astype(np.float32)).astype(np.float32)
+
+    x0, x1, fx = taps(nw, w)
+    y0, y1, fy = taps(nh, h)
+    img = rgb.astype(np.float32)
+    one = np.float32(1)
+    fx3 = fx[None, :, None]
+    top_v = img[y0][:, x0] * (one - fx3) + img[y0][:, x1] * fx3
+    bot_v = img[y1][:, x0] * (one - fx3) + img[y1][:, x1] * fx3
+    fy3 = fy[:, None, None]
+    resized = (top_v * (one - fy3) + bot_v * fy3) / np.float32(255)
+    out = np.full((size, size, 3), np.float32(114) / np.float32(255), dtype=np.float32)
     out[top:top + nh, left:left + nw] = resized
-    x = out[:, :, ::-1].astype(np.float32).transpose(2, 0, 1)[None] / 255.0  # BGR->RGB, NCHW
+    x = out.transpose(2, 0, 1)[None]
     return np.ascontiguousarray(x), s, left, top
+
+
+def crop_region(box, margin, width, height):
+    """Whole pixels around a box grown by `margin` of its size (deckwatch's Region::around)."""
+    import math
+
+    x1, y1, x2, y2 = box
+    mx, my = margin * (x2 - x1), margin * (y2 - y1)
+    cx1, cy1 = max(0, math.floor(x1 - mx)), max(0, math.floor(y1 - my))
+    cx2, cy2 = min(width, max(0, math.ceil(x2 + mx))), min(height, max(0, math.ceil(y2 + my)))
+    return cx1, cy1, cx2, cy2
 
 
 def nms(boxes, scores, iou):
     import numpy as np
 
-    order = scores.argsort()[::-1]
+    order = np.argsort(-scores, kind="stable")
     keep = []
     while order.size:
         i = order[0]
@@ -238,13 +304,13 @@ def step_check(args) -> None:
                 if not pts:
                     continue
                 tires = []
-                for (x1, y1, x2, y2) in vehicle_boxes(veh, img, vsize):
-                    mx, my = 0.1 * (x2 - x1), 0.1 * (y2 - y1)
-                    cx1, cy1 = int(max(0, x1 - mx)), int(max(0, y1 - my))
-                    cx2, cy2 = int(min(img.shape[1], x2 + mx)), int(min(img.shape[0], y2 + my))
+                rgb = img[:, :, ::-1]
+                for d in vehicle_boxes(veh, rgb, vsize):
+                    cx1, cy1, cx2, cy2 = crop_region(d["box"], 0.1, rgb.shape[1], rgb.shape[0])
                     if cx2 - cx1 < 8 or cy2 - cy1 < 8:
                         continue
-                    for (a, b, c2, e) in vehicle_boxes(tire, img[cy1:cy2, cx1:cx2], tsize, seg=True):
+                    for t in vehicle_boxes(tire, rgb[cy1:cy2, cx1:cx2], tsize, seg=True):
+                        a, b, c2, e = t["box"]
                         tires.append((a + cx1, b + cy1, c2 + cx1, e + cy1))
                 for (u, v) in pts:
                     seen += 1
@@ -261,25 +327,33 @@ def step_check(args) -> None:
     metrics_path.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
 
 
-def vehicle_boxes(session, img, size, seg=False, conf=0.5, iou=0.7):
+def vehicle_boxes(session, rgb, size, seg=False, conf=0.5, iou=0.7):
+    """YOLOv8 detections on an RGB image: dicts with box (x1, y1, x2, y2 in the
+    image's edge coordinates), score, class and, for seg models, the mask
+    coefficients; one label per box, class-agnostic NMS, best first."""
     import numpy as np
 
-    x, s, left, top = letterbox(img, size)
+    x, s, left, top = letterbox(rgb, size)
     out = session.run(None, {session.get_inputs()[0].name: x})[0][0]  # [4+nc(+32), N]
     n_extra = 32 if seg else 0
     nc = out.shape[0] - 4 - n_extra
     cls = out[4:4 + nc]
     scores = cls.max(axis=0)
-    keep = scores >= conf
-    if not keep.any():
+    classes = cls.argmax(axis=0)
+    keep = np.nonzero(scores >= conf)[0]
+    if keep.size == 0:
         return []
     b = out[:4, keep].T
     xyxy = np.stack([b[:, 0] - b[:, 2] / 2, b[:, 1] - b[:, 3] / 2, b[:, 0] + b[:, 2] / 2, b[:, 1] + b[:, 3] / 2], 1)
-    idx = nms(xyxy, scores[keep], iou)
     res = []
-    for i in idx:
-        x1, y1, x2, y2 = xyxy[i]
-        res.append(((x1 - left) / s, (y1 - top) / s, (x2 - left) / s, (y2 - top) / s))
+    for i in nms(xyxy, scores[keep], iou):
+        x1, y1, x2, y2 = (float(v) for v in xyxy[i])
+        res.append({
+            "box": ((x1 - left) / s, (y1 - top) / s, (x2 - left) / s, (y2 - top) / s),
+            "score": float(scores[keep][i]),
+            "class": int(classes[keep][i]),
+            "coefficients": out[4 + nc:, keep[i]].tolist() if seg else [],
+        })
     return res
 
 
