@@ -9,8 +9,10 @@
 //! - [`detect`]: YOLOv8 models through ONNX Runtime (loaded at run time
 //!   from a configured `libonnxruntime.so`): letterboxing, decoding, NMS,
 //!   masks.
+//! - [`track`]: Deep SORT vehicle tracking.
 //! - [`tires`]: tire contact points from the tire masks.
 
 pub mod deck;
 pub mod detect;
 pub mod tires;
+pub mod track;
