@@ -25,6 +25,7 @@
 //!   pose, landmarks; and its validation.
 //! - [`stream`]: the recorded-stream directory: manifest, H.264 Annex-B
 //!   video, `rpicam-vid`-style timestamp file, per-frame index.
+//! - [`message`]: the wire messages (JSON) and their Zenoh key expressions.
 //! - [`truth`]: ground truth of tire contact points: the long table, the
 //!   thesis's 12-column table, and the per-camera pixel table.
 //! - [`version`]: format versions.
@@ -32,6 +33,7 @@
 
 pub mod camera;
 pub mod error;
+pub mod message;
 pub mod stream;
 pub mod truth;
 pub mod version;

@@ -75,7 +75,9 @@ impl FromStr for VehicleClass {
 }
 
 /// Side of the deck a tire is on: N is +Y.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 pub enum Side {
     N,
     S,

@@ -1,0 +1,279 @@
+//! Wire messages between node and aggregator, and their Zenoh keys.
+//!
+//! Encoding: **JSON** (UTF-8, one message per Zenoh sample, Zenoh encoding
+//! `application/json`), readable from Python or `jq` without this code. Every
+//! message starts with `format` and `version`; a reader accepts every minor
+//! version of the major it knows — fields added by a later minor are
+//! ignored — and rejects other majors with [`ProtoError::Version`]. Bytes
+//! that are not such a message are a [`ProtoError::Parse`] naming the key
+//! they came from, never a panic.
+//!
+//! Key expressions ([`tires_key`] and friends):
+//!
+//! | key | what |
+//! |---|---|
+//! | `deckwatch/<bridge>/cam/<camera>/tires` | [`TiresMessage`], one per processed frame, also when it saw nothing |
+//! | `deckwatch/<bridge>/cam/<camera>/status` | periodic node health |
+//! | `deckwatch/<bridge>/fused/tires` | the aggregator's fused tire points |
+//! | `deckwatch/<bridge>/fused/vehicles` | one record per completed passage |
+//!
+//! Pixels in messages follow the crate's convention (OpenCV: the centre of
+//! the top-left pixel is `(0, 0)`, so a box around the whole image spans
+//! `−0.5 … W − 0.5`); world points are FE metres.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{ProtoError, Side, SyncState, Version};
+
+/// `format` of [`TiresMessage`].
+pub const TIRES_FORMAT: &str = "deckwatch-tires";
+/// The version of [`TiresMessage`] this build writes and reads.
+pub const TIRES_VERSION: Version = Version::new(1, 0);
+
+/// `deckwatch/<bridge>/cam/<camera>/tires`.
+pub fn tires_key(bridge: &str, camera: &str) -> String {
+    format!("deckwatch/{bridge}/cam/{camera}/tires")
+}
+
+/// `deckwatch/<bridge>/cam/<camera>/status`.
+pub fn status_key(bridge: &str, camera: &str) -> String {
+    format!("deckwatch/{bridge}/cam/{camera}/status")
+}
+
+/// `deckwatch/<bridge>/cam/*/tires`: every camera's tire messages.
+pub fn all_tires_key(bridge: &str) -> String {
+    format!("deckwatch/{bridge}/cam/*/tires")
+}
+
+/// `deckwatch/<bridge>/fused/tires`.
+pub fn fused_tires_key(bridge: &str) -> String {
+    format!("deckwatch/{bridge}/fused/tires")
+}
+
+/// `deckwatch/<bridge>/fused/vehicles`.
+pub fn fused_vehicles_key(bridge: &str) -> String {
+    format!("deckwatch/{bridge}/fused/vehicles")
+}
+
+/// How far a frame's pixel→deck mapping can be trusted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MappingState {
+    Good,
+    Degraded,
+    Lost,
+}
+
+/// The frame's deck mapping, in brief.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MappingInfo {
+    pub state: MappingState,
+    /// Landmarks the fit used.
+    pub landmarks: u32,
+    /// RMS reprojection residual of the fit, pixels.
+    pub rms_px: Option<f64>,
+    /// Frames the mapping has been held for (0: fitted in this frame).
+    pub held_frames: u64,
+}
+
+/// A deck point with its covariance.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WorldPoint {
+    /// FE coordinates, metres.
+    pub x: f64,
+    pub y: f64,
+    /// Covariance of (x, y), m².
+    pub cov: [[f64; 2]; 2],
+}
+
+/// One tire of a vehicle in one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TireObservation {
+    /// Tire track within its vehicle (stable across frames).
+    pub tire: u32,
+    /// Axle, 0 = front in the direction of travel.
+    pub axle: u32,
+    pub side: Side,
+    /// Detection confidence of the tire.
+    pub confidence: f32,
+    /// Contact point, pixels.
+    pub pixel: [f64; 2],
+    /// The contact point on the deck, when the frame has a mapping.
+    pub world: Option<WorldPoint>,
+}
+
+/// One tracked vehicle in one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleObservation {
+    /// Track id, unique per camera and run.
+    pub track: u64,
+    /// The detector's class name (`dump_truck`, `box_truck`, `car`, …).
+    pub class: String,
+    pub confidence: f32,
+    /// Box `[x1, y1, x2, y2]`, pixels.
+    pub bbox: [f32; 4],
+    pub tires: Vec<TireObservation>,
+}
+
+/// Milliseconds spent in each stage of the frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimings {
+    pub mapping: f64,
+    pub preprocess: f64,
+    pub vehicle_model: f64,
+    pub nms: f64,
+    pub tracking: f64,
+    pub tire_model: f64,
+    pub masks: f64,
+    pub contact: f64,
+    pub world: f64,
+}
+
+/// What one camera saw in one frame: the `…/tires` message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TiresMessage {
+    pub format: String,
+    pub version: String,
+    pub bridge: String,
+    pub camera: String,
+    /// Frame number in the camera's stream.
+    pub frame: u64,
+    /// Capture time on the camera's own clock, ns.
+    pub capture_ns: i64,
+    /// GPS time of the frame (UTC ns), its clock state and uncertainty.
+    pub gps_ns: i64,
+    pub sync: SyncState,
+    pub gps_sigma_ns: u64,
+    pub mapping: MappingInfo,
+    pub vehicles: Vec<VehicleObservation>,
+    pub timings_ms: StageTimings,
+}
+
+/// The envelope every message starts with.
+#[derive(Deserialize)]
+struct Header {
+    format: String,
+    version: String,
+}
+
+impl TiresMessage {
+    /// An empty message of the current version for a frame.
+    pub fn new(bridge: &str, camera: &str, frame: u64, mapping: MappingInfo) -> Self {
+        Self {
+            format: TIRES_FORMAT.into(),
+            version: TIRES_VERSION.to_string(),
+            bridge: bridge.into(),
+            camera: camera.into(),
+            frame,
+            capture_ns: 0,
+            gps_ns: 0,
+            sync: SyncState::Unsynced,
+            gps_sigma_ns: 0,
+            mapping,
+            vehicles: Vec::new(),
+            timings_ms: StageTimings::default(),
+        }
+    }
+
+    /// The message as JSON bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        // Serialising plain data to a Vec cannot fail.
+        serde_json::to_vec(self).unwrap_or_default()
+    }
+
+    /// Reads a message that arrived on `key` (named in errors).
+    pub fn decode(key: &str, bytes: &[u8]) -> Result<Self, ProtoError> {
+        let path = Path::new(key);
+        let parse = |e: serde_json::Error| ProtoError::Parse {
+            path: path.to_path_buf(),
+            message: format!("not a {TIRES_FORMAT} message: {e}"),
+        };
+        let h: Header = serde_json::from_slice(bytes).map_err(parse)?;
+        Version::check(path, TIRES_FORMAT, &h.format, &h.version, TIRES_VERSION)?;
+        serde_json::from_slice(bytes).map_err(parse)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> TiresMessage {
+        let mut m = TiresMessage::new(
+            "b1",
+            "04",
+            17,
+            MappingInfo {
+                state: MappingState::Good,
+                landmarks: 40,
+                rms_px: Some(0.11),
+                held_frames: 0,
+            },
+        );
+        m.vehicles.push(VehicleObservation {
+            track: 3,
+            class: "dump_truck".into(),
+            confidence: 0.91,
+            bbox: [100.0, 200.0, 400.0, 330.0],
+            tires: vec![TireObservation {
+                tire: 0,
+                axle: 0,
+                side: Side::N,
+                confidence: 0.8,
+                pixel: [310.2, 325.7],
+                world: Some(WorldPoint {
+                    x: 12.5,
+                    y: 1.38,
+                    cov: [[1e-4, 0.0], [0.0, 2e-4]],
+                }),
+            }],
+        });
+        m
+    }
+
+    #[test]
+    fn round_trips_through_json() {
+        let m = sample();
+        let bytes = m.encode();
+        assert!(std::str::from_utf8(&bytes)
+            .unwrap()
+            .starts_with("{\"format\":\"deckwatch-tires\""));
+        assert_eq!(TiresMessage::decode("k", &bytes).unwrap(), m);
+        assert_eq!(tires_key("b1", "04"), "deckwatch/b1/cam/04/tires");
+    }
+
+    #[test]
+    fn later_minors_are_read_and_other_majors_refused() {
+        let mut v: serde_json::Value = serde_json::from_slice(&sample().encode()).unwrap();
+        v["version"] = "1.3".into();
+        v["added_in_1_3"] = 42.into();
+        let bytes = serde_json::to_vec(&v).unwrap();
+        assert_eq!(TiresMessage::decode("k", &bytes).unwrap().frame, 17);
+        v["version"] = "2.0".into();
+        let e = TiresMessage::decode(
+            "deckwatch/b1/cam/04/tires",
+            &serde_json::to_vec(&v).unwrap(),
+        )
+        .unwrap_err();
+        assert!(matches!(e, ProtoError::Version { .. }), "{e}");
+        assert!(e.to_string().contains("deckwatch/b1/cam/04/tires"), "{e}");
+    }
+
+    #[test]
+    fn garbage_is_an_error_naming_the_key() {
+        for bytes in [
+            &b"\xff\x00"[..],
+            b"{}",
+            b"{\"format\":\"deckwatch-tires\",\"version\":\"1.0\"}",
+        ] {
+            let e = TiresMessage::decode("deckwatch/b1/cam/07/tires", bytes).unwrap_err();
+            assert!(e.to_string().contains("cam/07"), "{e}");
+        }
+        let mut v: serde_json::Value = serde_json::from_slice(&sample().encode()).unwrap();
+        v["format"] = "deckwatch-status".into();
+        let e = TiresMessage::decode("k", &serde_json::to_vec(&v).unwrap()).unwrap_err();
+        assert!(e.to_string().contains("format"), "{e}");
+    }
+}
