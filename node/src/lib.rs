@@ -11,8 +11,11 @@
 //!   masks.
 //! - [`track`]: Deep SORT vehicle tracking.
 //! - [`tires`]: tire contact points from the tire masks.
+//! - [`pipeline`]: one frame in, one `tires` message out — the phases
+//!   composed, state in a struct, no I/O.
 
 pub mod deck;
 pub mod detect;
+pub mod pipeline;
 pub mod tires;
 pub mod track;

@@ -4,20 +4,17 @@
 //! frame of real rendered, H.264-encoded and decoded streams, scored against
 //! the simulator's exact truth.
 
-use openh264::decoder::Decoder;
-use openh264::formats::{RgbSliceU8, YUVBuffer};
-use openh264::nal_units;
+mod common;
 
+use common::DecodedStream;
 use deckwatch_node::deck::mapping::{DeckMapper, MapperParams, Quality};
 use deckwatch_node::deck::pyramid::{rgb_to_gray, Gray};
 use deckwatch_node::deck::tracker::LandmarkState;
 use deckwatch_sim::bridge::CAMERA_COUNT;
 use deckwatch_sim::math::v3;
 use deckwatch_sim::mesh::decode_id;
-use deckwatch_sim::record::{encoder, pixel_truth, render_frame};
-use deckwatch_sim::render::{Look, Renderer};
-use deckwatch_sim::scenario::Scenario;
-use deckwatch_sim::scene::{Rig, DEFAULT_SWAY_DEG};
+use deckwatch_sim::record::pixel_truth;
+use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
 
 /// χ²(2) 90 % quantile.
 const CHI2_90: f64 = 4.61;
@@ -74,34 +71,19 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
 
 /// The first `frames` frames of `scenario` on camera `cam`.
 fn run_frames(scenario: &str, cam: u32, sway: f64, frames: u64) -> Scores {
-    let scen = Scenario::preset(scenario).unwrap();
-    let motions = scen.motions();
-    let rig = Rig::new(cam, 1, sway, 1280, 720).unwrap();
+    let mut stream = DecodedStream::new(scenario, cam, sway);
+    let rig = stream.rig.clone();
+    let motions = stream.motions.clone();
     let cfg = rig.camera_config();
-    let look = Look::default();
-    let mut renderer = Renderer::new(rig.model);
-    let mut enc = encoder(8_000_000).unwrap();
-    let mut dec = Decoder::new().unwrap();
-    let mut yuv = YUVBuffer::new(1280, 720);
-    let mut rgb = vec![0u8; 1280 * 720 * 3];
     let mut gray = Vec::new();
     let mut mapper: Option<DeckMapper> = None;
     let mut scores = Scores::default();
     let mut streak = vec![0u64; cfg.landmarks.len()];
-    for k in 0..scen.frame_count().min(frames) {
+    for k in 0..stream.frame_count().min(frames) {
         let t = rig.frame_time(k);
-        let image = render_frame(&mut renderer, &rig, &motions, &look, 1, k).clone();
-        yuv.read_rgb8(RgbSliceU8::new(&image.rgb, (1280, 720)));
-        let bits = enc.encode(&yuv).unwrap().to_vec();
-        let mut decoded = false;
-        for nal in nal_units(&bits) {
-            if let Some(frame) = dec.decode(nal).unwrap() {
-                frame.write_rgb8(&mut rgb);
-                decoded = true;
-            }
-        }
-        assert!(decoded, "frame {k} did not decode");
-        rgb_to_gray(&rgb, &mut gray);
+        let image = stream.next(k);
+        let rgb = &stream.rgb;
+        rgb_to_gray(rgb, &mut gray);
         let g = Gray::new(1280, 720, &gray).unwrap();
         let m = mapper
             .get_or_insert_with(|| DeckMapper::new(&cfg, g, MapperParams::default()).unwrap());

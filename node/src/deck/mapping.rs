@@ -128,6 +128,24 @@ impl DeckMapping {
         self.fit.as_ref().map(|f| f.rms)
     }
 
+    /// The (distorted) pixel of deck point `(x, y)`, when there is a pose
+    /// and the point is in front of the camera.
+    pub fn project(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let f = self.fit.as_ref()?;
+        if !f.in_front([x, y]) {
+            return None;
+        }
+        let p = f.h.map([x, y])?;
+        Some(distorted(&self.intrinsics, &self.distortion, p))
+    }
+
+    /// The camera's centre in deck coordinates (m), from the pose.
+    pub fn camera_centre(&self) -> Option<[f64; 3]> {
+        let f = self.fit.as_ref()?;
+        let c = -(f.rotation.transpose() * f.translation);
+        Some([c.x, c.y, c.z])
+    }
+
     /// Maps a (distorted) pixel to the deck; `pixel_cov` is the pixel's own
     /// covariance (px²). `None` when lost or the pixel is above the horizon.
     pub fn map(&self, u: f64, v: f64, pixel_cov: [[f64; 2]; 2]) -> Option<DeckPoint> {
@@ -163,6 +181,12 @@ impl DeckMapping {
             cov,
         })
     }
+}
+
+/// An undistorted pixel back in the (distorted) image.
+fn distorted(k: &Intrinsics, d: &Distortion, p: [f64; 2]) -> (f64, f64) {
+    let (xd, yd) = d.distort((p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy);
+    (xd * k.fx + k.cx, yd * k.fy + k.cy)
 }
 
 fn mat_mul(a: &[[f64; 2]; 2], b: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
@@ -259,12 +283,8 @@ impl DeckMapper {
     /// Predicted distorted pixel of landmark `i` under a deck→pixel fit.
     fn predict(&self, f: &PoseFit, i: usize) -> Option<(f32, f32)> {
         let p = f.h.map(self.tracker.world(i))?;
-        // Back to distorted pixels.
-        let k = &self.intrinsics;
-        let (xd, yd) = self
-            .distortion
-            .distort((p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy);
-        Some(((xd * k.fx + k.cx) as f32, (yd * k.fy + k.cy) as f32))
+        let (u, v) = distorted(&self.intrinsics, &self.distortion, p);
+        Some((u as f32, v as f32))
     }
 
     /// The prior for this frame's pose: the last fit, widened by the motion

@@ -174,19 +174,21 @@ impl YoloModel {
         &self.path
     }
 
-    /// Letterboxes `region` of `img` and runs the model on it.
-    pub fn run(
-        &mut self,
-        img: &Rgb<'_>,
-        region: Region,
-    ) -> Result<(RawOutput, Letterbox), DetectError> {
-        let lb = letterbox(img, region, self.layout.input, &mut self.buffer)
-            .map_err(DetectError::Image)?;
+    /// Letterboxes `region` of `img` into the model's input buffer.
+    pub fn prepare(&mut self, img: &Rgb<'_>, region: Region) -> Result<Letterbox, DetectError> {
+        letterbox(img, region, self.layout.input, &mut self.buffer).map_err(DetectError::Image)
+    }
+
+    /// Runs the model on the prepared input.
+    pub fn infer(&mut self) -> Result<RawOutput, DetectError> {
         let err = |message: String| DetectError::Inference {
             path: self.path.clone(),
             message,
         };
         let (w, h) = self.layout.input;
+        if self.buffer.len() != 3 * w * h {
+            return Err(err("no input prepared".into()));
+        }
         let tensor = TensorRef::from_array_view(([1usize, 3, h, w], self.buffer.as_slice()))
             .map_err(|e| err(e.to_string()))?;
         let outputs = self
@@ -204,7 +206,46 @@ impl YoloModel {
                 raw.protos = data.to_vec();
             }
         }
-        Ok((raw, lb))
+        Ok(raw)
+    }
+
+    /// Letterboxes `region` of `img` and runs the model on it.
+    pub fn run(
+        &mut self,
+        img: &Rgb<'_>,
+        region: Region,
+    ) -> Result<(RawOutput, Letterbox), DetectError> {
+        let lb = self.prepare(img, region)?;
+        Ok((self.infer()?, lb))
+    }
+
+    /// Decodes a run's detections (boxes in image coordinates).
+    pub fn decode(
+        &self,
+        raw: &RawOutput,
+        lb: &Letterbox,
+        params: &DecodeParams,
+    ) -> Result<Vec<Detection>, DetectError> {
+        decode(&raw.output0, &self.layout, lb, params).map_err(|message| DetectError::Inference {
+            path: self.path.clone(),
+            message,
+        })
+    }
+
+    /// Decodes a detection's mask from a run's prototypes.
+    pub fn mask(
+        &self,
+        det: &Detection,
+        raw: &RawOutput,
+        lb: &Letterbox,
+        image: (usize, usize),
+    ) -> Result<Option<Mask>, DetectError> {
+        decode_mask(det, &raw.protos, &self.layout, lb, image).map_err(|message| {
+            DetectError::Inference {
+                path: self.path.clone(),
+                message,
+            }
+        })
     }
 
     /// Detections in `region` of `img` (boxes in image coordinates).
@@ -227,11 +268,7 @@ impl YoloModel {
         let (dets, raw, lb) = self.detect_raw(img, region, params)?;
         dets.into_iter()
             .map(|d| {
-                let m = decode_mask(&d, &raw.protos, &self.layout, &lb, (img.width, img.height))
-                    .map_err(|message| DetectError::Inference {
-                        path: self.path.clone(),
-                        message,
-                    })?;
+                let m = self.mask(&d, &raw, &lb, (img.width, img.height))?;
                 Ok((d, m))
             })
             .collect()
@@ -244,12 +281,7 @@ impl YoloModel {
         params: &DecodeParams,
     ) -> Result<(Vec<Detection>, RawOutput, Letterbox), DetectError> {
         let (raw, lb) = self.run(img, region)?;
-        let dets = decode(&raw.output0, &self.layout, &lb, params).map_err(|message| {
-            DetectError::Inference {
-                path: self.path.clone(),
-                message,
-            }
-        })?;
+        let dets = self.decode(&raw, &lb, params)?;
         Ok((dets, raw, lb))
     }
 }

@@ -93,6 +93,11 @@ impl Track {
             .map_or(0, |(c, _)| c)
     }
 
+    /// The box centre's velocity, pixels per frame (Kalman filter).
+    pub fn velocity(&self) -> (f32, f32) {
+        (self.filter.mean[4] as f32, self.filter.mean[5] as f32)
+    }
+
     /// The Kalman filter's current box.
     pub fn predicted_box(&self) -> BoxXyxy {
         let c = corners(&self.filter.mean);

@@ -1,0 +1,478 @@
+//! One frame in, one `tires` message out: the four phases composed.
+//!
+//! [`Pipeline::process`] is pure with respect to I/O — the frame and its
+//! times come in, the message goes out, all state (the deck mapper, the
+//! vehicle tracker, the tire tracks) lives in the [`Pipeline`] — so the
+//! daemon, the tests and the benchmark run the same code.
+//!
+//! Per frame:
+//!
+//! 1. **mapping** — landmarks tracked, the pixel→deck mapping fitted
+//!    ([`crate::deck::mapping`]);
+//! 2. **vehicles** — letterbox (`preprocess`), the vehicle model
+//!    (`vehicle_model`), decoding and NMS (`nms`), appearance and Deep SORT
+//!    (`tracking`);
+//! 3. **tires** — for each confirmed vehicle seen in this frame, the tire
+//!    model on its crop (`tire_model`; the exported models take one image
+//!    per run, so crops are not batched), masks inside each tire box
+//!    (`masks`), contact points (`contact`);
+//! 4. **world** — contact points mapped to the deck with their covariance
+//!    (`world`); tires tracked within their vehicle, numbered front to rear
+//!    along the direction of travel, and given the side of the deck the
+//!    camera looks at them from.
+//!
+//! Axle numbers are the tire's rank, front first, among the tires of the
+//! vehicle tracked in this camera so far; a vehicle entering the view rear
+//! first may renumber as its front tires appear (the aggregator, which sees
+//! the whole vehicle across cameras, assigns the final axle).
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use deckwatch_proto::message::{
+    MappingInfo, MappingState, StageTimings, TireObservation, TiresMessage, VehicleObservation,
+    WorldPoint,
+};
+use deckwatch_proto::{CameraConfig, Side, SyncState};
+
+use crate::deck::mapping::{DeckMapper, DeckMapping, MapperParams, Quality};
+use crate::deck::pyramid::{rgb_to_gray, Gray};
+use crate::detect::onnx::YoloModel;
+use crate::detect::yolo::{DecodeParams, Region, Rgb};
+use crate::detect::DetectError;
+use crate::tires::contact::contact_point;
+use crate::track::appearance::{ColourHistogram, Embedder};
+use crate::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
+
+/// Settings of the per-frame pipeline.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineParams {
+    pub mapper: MapperParams,
+    pub vehicles: DecodeParams,
+    pub tires: DecodeParams,
+    pub deepsort: DeepSortParams,
+    /// Vehicle crops for the tire model grow the box by this share of its
+    /// size on each side.
+    pub crop_margin: f32,
+    /// Uncertainty of a contact pixel (1σ, pixels, each axis).
+    pub contact_sigma_px: f64,
+    /// A tire matches its track of the previous frame within this share of
+    /// its box width.
+    pub tire_gate: f32,
+}
+
+impl Default for PipelineParams {
+    fn default() -> Self {
+        Self {
+            mapper: MapperParams::default(),
+            vehicles: DecodeParams::default(),
+            tires: DecodeParams::default(),
+            deepsort: DeepSortParams::default(),
+            crop_margin: 0.1,
+            contact_sigma_px: 1.0,
+            tire_gate: 0.6,
+        }
+    }
+}
+
+/// A decoded frame with its times.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    pub image: Rgb<'a>,
+    pub frame: u64,
+    pub capture_ns: i64,
+    pub gps_ns: i64,
+    pub sync: SyncState,
+    pub gps_sigma_ns: u64,
+}
+
+/// Why a frame could not be processed.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Detect(#[from] DetectError),
+    #[error("frame {frame}: {message}")]
+    Frame { frame: u64, message: String },
+}
+
+/// A tire found in this frame.
+#[derive(Debug, Clone)]
+struct FoundTire {
+    score: f32,
+    /// Contact point, edge coordinates, and the tire box's width.
+    edge: (f32, f32),
+    width: f32,
+    /// Contact point, OpenCV pixels, and on the deck.
+    pixel: [f64; 2],
+    world: Option<WorldPoint>,
+}
+
+#[derive(Debug, Clone)]
+struct TireTrack {
+    id: u32,
+    /// Last contact pixel (edge coordinates) and box width.
+    pixel: (f32, f32),
+    width: f32,
+    /// Position along the direction of travel (deck metres when mapped).
+    along: f64,
+    last_frame: u64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct VehicleTires {
+    tracks: Vec<TireTrack>,
+    next_id: u32,
+    /// Box centre in the last frame seen, to carry tire pixels along.
+    centre: (f32, f32),
+}
+
+/// The camera node's per-frame processing, with its state.
+pub struct Pipeline {
+    params: PipelineParams,
+    camera: CameraConfig,
+    vehicles: YoloModel,
+    tires: YoloModel,
+    embedder: Box<dyn Embedder + Send>,
+    mapper: Option<DeckMapper>,
+    tracker: DeepSort,
+    tire_tracks: HashMap<u64, VehicleTires>,
+    gray: Vec<u8>,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+impl Pipeline {
+    /// A pipeline for `camera` with the two models (a detector and a tire
+    /// segmenter, loaded by the caller) and the built-in appearance
+    /// descriptor.
+    pub fn new(
+        camera: CameraConfig,
+        vehicles: YoloModel,
+        tires: YoloModel,
+        params: PipelineParams,
+    ) -> Self {
+        Self {
+            tracker: DeepSort::new(params.deepsort),
+            params,
+            camera,
+            vehicles,
+            tires,
+            embedder: Box::new(ColourHistogram::default()),
+            mapper: None,
+            tire_tracks: HashMap::new(),
+            gray: Vec::new(),
+        }
+    }
+
+    /// Replaces the appearance descriptor (e.g. a re-identification model).
+    pub fn with_embedder(mut self, embedder: Box<dyn Embedder + Send>) -> Self {
+        self.embedder = embedder;
+        self
+    }
+
+    /// Processes one frame. The first frame also starts the landmark
+    /// tracker (the camera config's landmark pixels refer to it).
+    pub fn process(&mut self, f: &Frame<'_>) -> Result<TiresMessage, PipelineError> {
+        let img = &f.image;
+        let frame_err = |message: String| PipelineError::Frame {
+            frame: f.frame,
+            message,
+        };
+        let mut t = StageTimings::default();
+
+        // 1. Mapping.
+        let t0 = Instant::now();
+        rgb_to_gray(img.data, &mut self.gray);
+        let gray = Gray::new(img.width, img.height, &self.gray)
+            .ok_or_else(|| frame_err("image size does not match its data".into()))?;
+        let mapper = match &mut self.mapper {
+            Some(m) => m,
+            None => self.mapper.insert(
+                DeckMapper::new(&self.camera, gray, self.params.mapper)
+                    .map_err(|e| frame_err(e.to_string()))?,
+            ),
+        };
+        let mapping = mapper.process(gray);
+        t.mapping = ms(t0);
+
+        // 2. Vehicles.
+        let t0 = Instant::now();
+        let lb = self.vehicles.prepare(img, Region::whole(img))?;
+        t.preprocess = ms(t0);
+        let t0 = Instant::now();
+        let raw = self.vehicles.infer()?;
+        t.vehicle_model = ms(t0);
+        let t0 = Instant::now();
+        let dets = self.vehicles.decode(&raw, &lb, &self.params.vehicles)?;
+        t.nms = ms(t0);
+        let t0 = Instant::now();
+        let boxes: Vec<_> = dets.iter().map(|d| d.bbox).collect();
+        let features = self.embedder.embed(img, &boxes);
+        let inputs: Vec<TrackInput> = dets
+            .iter()
+            .zip(features)
+            .map(|(d, feature)| TrackInput {
+                bbox: d.bbox,
+                score: d.score,
+                class: d.class,
+                feature,
+            })
+            .collect();
+        self.tracker.update(&inputs);
+        t.tracking = ms(t0);
+
+        // 3 and 4. Tires of every confirmed vehicle seen in this frame.
+        let side = camera_side(&mapping);
+        let mut vehicles = Vec::new();
+        let live: Vec<_> = self
+            .tracker
+            .tracks()
+            .iter()
+            .filter(|tr| tr.state == TrackState::Confirmed && tr.time_since_update == 0)
+            .cloned()
+            .collect();
+        for tr in &live {
+            let Some(region) =
+                Region::around(&tr.bbox, self.params.crop_margin, img.width, img.height)
+            else {
+                continue;
+            };
+            let t0 = Instant::now();
+            let lb = self.tires.prepare(img, region)?;
+            let raw = self.tires.infer()?;
+            let tire_dets = self.tires.decode(&raw, &lb, &self.params.tires)?;
+            t.tire_model += ms(t0);
+            let centre = (
+                (tr.bbox.x1 + tr.bbox.x2) / 2.0,
+                (tr.bbox.y1 + tr.bbox.y2) / 2.0,
+            );
+            let travel = travel_direction(&mapping, tr.velocity(), centre);
+            let mut found = Vec::new();
+            for d in &tire_dets {
+                let t0 = Instant::now();
+                let mask = self.tires.mask(d, &raw, &lb, (img.width, img.height))?;
+                t.masks += ms(t0);
+                let t0 = Instant::now();
+                let cp = mask.as_ref().and_then(|m| contact_point(m, travel));
+                t.contact += ms(t0);
+                if let Some(cp) = cp {
+                    found.push((d.score, cp, d.bbox.x2 - d.bbox.x1));
+                }
+            }
+            let t0 = Instant::now();
+            let sigma2 = self.params.contact_sigma_px.powi(2);
+            let mut tires = Vec::new();
+            for (score, cp, width) in &found {
+                let (u, v) = cp.opencv();
+                let world = mapping
+                    .map(f64::from(u), f64::from(v), [[sigma2, 0.0], [0.0, sigma2]])
+                    .map(|p| WorldPoint {
+                        x: p.x,
+                        y: p.y,
+                        cov: p.cov,
+                    });
+                tires.push(FoundTire {
+                    score: *score,
+                    edge: (cp.u, cp.v),
+                    width: *width,
+                    pixel: [f64::from(u), f64::from(v)],
+                    world,
+                });
+            }
+            let bottom = (centre.0, tr.bbox.y2);
+            let along_dir = world_direction(&mapping, travel, bottom);
+            let ids = self.assign_tires(tr.id, f.frame, centre, travel, along_dir, &tires);
+            let mut obs: Vec<TireObservation> = tires
+                .iter()
+                .zip(ids)
+                .map(|(ft, (tire, axle))| TireObservation {
+                    tire,
+                    axle,
+                    side,
+                    confidence: ft.score,
+                    pixel: ft.pixel,
+                    world: ft.world,
+                })
+                .collect();
+            obs.sort_by_key(|o| o.axle);
+            t.world += ms(t0);
+            let class = self
+                .vehicles
+                .layout()
+                .classes
+                .get(tr.class())
+                .cloned()
+                .unwrap_or_else(|| format!("class{}", tr.class()));
+            vehicles.push(VehicleObservation {
+                track: tr.id,
+                class,
+                confidence: tr.score,
+                bbox: [
+                    tr.bbox.x1 - 0.5,
+                    tr.bbox.y1 - 0.5,
+                    tr.bbox.x2 - 0.5,
+                    tr.bbox.y2 - 0.5,
+                ],
+                tires: obs,
+            });
+        }
+        let live_ids: Vec<u64> = self.tracker.tracks().iter().map(|tr| tr.id).collect();
+        self.tire_tracks.retain(|id, _| live_ids.contains(id));
+
+        let mut msg = TiresMessage::new(
+            &self.camera.bridge,
+            &self.camera.camera,
+            f.frame,
+            mapping_info(&mapping),
+        );
+        msg.capture_ns = f.capture_ns;
+        msg.gps_ns = f.gps_ns;
+        msg.sync = f.sync;
+        msg.gps_sigma_ns = f.gps_sigma_ns;
+        msg.vehicles = vehicles;
+        msg.timings_ms = t;
+        Ok(msg)
+    }
+
+    /// Matches a vehicle's tires in this frame to its tire tracks (nearest
+    /// contact pixel after the vehicle's own motion, within the gate),
+    /// starts tracks for the rest, and numbers the axles front to rear.
+    /// Returns (tire id, axle) per tire.
+    fn assign_tires(
+        &mut self,
+        vehicle: u64,
+        frame: u64,
+        centre: (f32, f32),
+        travel: (f32, f32),
+        world_travel: Option<[f64; 2]>,
+        tires: &[FoundTire],
+    ) -> Vec<(u32, u32)> {
+        let vt = self.tire_tracks.entry(vehicle).or_default();
+        let shift = if vt.tracks.is_empty() {
+            (0.0, 0.0)
+        } else {
+            (centre.0 - vt.centre.0, centre.1 - vt.centre.1)
+        };
+        vt.centre = centre;
+        let gate = self.params.tire_gate;
+        let mut taken = vec![false; vt.tracks.len()];
+        let mut ids = Vec::with_capacity(tires.len());
+        // Greedy nearest match, closest pairs first.
+        let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
+        for (i, ft) in tires.iter().enumerate() {
+            let (p, w) = (ft.edge, ft.width);
+            for (k, tt) in vt.tracks.iter().enumerate() {
+                let (px, py) = (tt.pixel.0 + shift.0, tt.pixel.1 + shift.1);
+                let d = ((p.0 - px).powi(2) + (p.1 - py).powi(2)).sqrt();
+                if d <= gate * w.max(tt.width) {
+                    pairs.push((d, i, k));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut assigned: Vec<Option<usize>> = vec![None; tires.len()];
+        for (_, i, k) in pairs {
+            if assigned[i].is_none() && !taken[k] {
+                assigned[i] = Some(k);
+                taken[k] = true;
+            }
+        }
+        let (tx, ty) = travel;
+        let tl = (tx * tx + ty * ty).sqrt().max(1e-6);
+        for (i, ft) in tires.iter().enumerate() {
+            let (p, w, world) = (ft.edge, ft.width, &ft.world);
+            // Along the travel direction: on the deck when mapped, in the
+            // image otherwise.
+            let along = match (world, world_travel) {
+                (Some(wp), Some(d)) => wp.x * d[0] + wp.y * d[1],
+                _ => f64::from(p.0 * tx / tl + p.1 * ty / tl),
+            };
+            let k = match assigned[i] {
+                Some(k) => k,
+                None => {
+                    vt.tracks.push(TireTrack {
+                        id: vt.next_id,
+                        pixel: p,
+                        width: w,
+                        along,
+                        last_frame: frame,
+                    });
+                    vt.next_id += 1;
+                    vt.tracks.len() - 1
+                }
+            };
+            let tt = &mut vt.tracks[k];
+            tt.pixel = p;
+            tt.width = w;
+            tt.along = along;
+            tt.last_frame = frame;
+            ids.push(tt.id);
+        }
+        // Tracks unseen for a second are dropped.
+        vt.tracks
+            .retain(|tt| frame.saturating_sub(tt.last_frame) <= 30);
+        // Axles: rank along the travel direction, front (largest) first.
+        let mut order: Vec<(f64, u32)> = vt.tracks.iter().map(|tt| (tt.along, tt.id)).collect();
+        order.sort_by(|a, b| b.0.total_cmp(&a.0));
+        ids.iter()
+            .map(|&id| {
+                let axle = order.iter().position(|o| o.1 == id).unwrap_or(0) as u32;
+                (id, axle)
+            })
+            .collect()
+    }
+}
+
+/// Which side of the deck the camera sees tires on: its own shoulder's.
+fn camera_side(mapping: &DeckMapping) -> Side {
+    match mapping.camera_centre() {
+        Some(c) if c[1] < 0.0 => Side::S,
+        _ => Side::N,
+    }
+}
+
+/// The image direction a vehicle travels in at `centre`: the tracker's
+/// velocity when it moves by at least a pixel a frame, otherwise the image
+/// of the deck's X axis there (vehicles drive along the bridge).
+fn travel_direction(mapping: &DeckMapping, velocity: (f32, f32), centre: (f32, f32)) -> (f32, f32) {
+    if velocity.0.hypot(velocity.1) >= 1.0 {
+        return velocity;
+    }
+    let deck = mapping.map(f64::from(centre.0), f64::from(centre.1), [[0.0; 2]; 2]);
+    if let Some(p) = deck {
+        if let (Some(a), Some(b)) = (mapping.project(p.x, p.y), mapping.project(p.x + 1.0, p.y)) {
+            return ((b.0 - a.0) as f32, (b.1 - a.1) as f32);
+        }
+    }
+    (1.0, 0.0)
+}
+
+/// The deck direction (unit) of image direction `travel` at pixel `at`.
+fn world_direction(mapping: &DeckMapping, travel: (f32, f32), at: (f32, f32)) -> Option<[f64; 2]> {
+    let l = travel.0.hypot(travel.1).max(1e-6);
+    let step = 10.0 / l;
+    let a = mapping.map(f64::from(at.0), f64::from(at.1), [[0.0; 2]; 2])?;
+    let b = mapping.map(
+        f64::from(at.0 + travel.0 * step),
+        f64::from(at.1 + travel.1 * step),
+        [[0.0; 2]; 2],
+    )?;
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let n = dx.hypot(dy);
+    (n > 1e-9).then(|| [dx / n, dy / n])
+}
+
+fn mapping_info(m: &DeckMapping) -> MappingInfo {
+    MappingInfo {
+        state: match m.quality {
+            Quality::Good => MappingState::Good,
+            Quality::Degraded => MappingState::Degraded,
+            Quality::Lost => MappingState::Lost,
+        },
+        landmarks: m.trusted.len() as u32,
+        rms_px: m.rms_px(),
+        held_frames: m.held_frames,
+    }
+}

@@ -1,0 +1,74 @@
+//! Shared by the node's simulator tests: a scenario rendered, H.264-encoded
+//! and decoded frame by frame, as a camera node would receive it.
+
+use openh264::decoder::Decoder;
+use openh264::encoder::Encoder;
+use openh264::formats::{RgbSliceU8, YUVBuffer};
+use openh264::nal_units;
+
+use deckwatch_sim::record::{encoder, render_frame};
+use deckwatch_sim::render::{Image, Look, Renderer};
+use deckwatch_sim::scenario::{Motion, Scenario};
+use deckwatch_sim::scene::Rig;
+
+/// Frames of one camera: the render (with its truth buffers) and the RGB
+/// the decoder gives back.
+pub struct DecodedStream {
+    pub scenario: Scenario,
+    pub motions: Vec<Motion>,
+    pub rig: Rig,
+    look: Look,
+    renderer: Renderer,
+    enc: Encoder,
+    dec: Decoder,
+    yuv: YUVBuffer,
+    pub rgb: Vec<u8>,
+}
+
+impl DecodedStream {
+    /// Camera `cam` of preset `scenario` (seed 1) with `sway` degrees.
+    pub fn new(scenario: &str, cam: u32, sway: f64) -> Self {
+        let scenario = Scenario::preset(scenario).unwrap();
+        let rig = Rig::new(cam, 1, sway, 1280, 720).unwrap();
+        Self {
+            motions: scenario.motions(),
+            scenario,
+            renderer: Renderer::new(rig.model),
+            rig,
+            look: Look::default(),
+            enc: encoder(8_000_000).unwrap(),
+            dec: Decoder::new().unwrap(),
+            yuv: YUVBuffer::new(1280, 720),
+            rgb: vec![0u8; 1280 * 720 * 3],
+        }
+    }
+
+    pub fn frame_count(&self) -> u64 {
+        self.scenario.frame_count()
+    }
+
+    /// Renders, encodes and decodes frame `k` (frames must come in order);
+    /// the decoded picture is in `self.rgb`, the render is returned.
+    pub fn next(&mut self, k: u64) -> Image {
+        let image = render_frame(
+            &mut self.renderer,
+            &self.rig,
+            &self.motions,
+            &self.look,
+            1,
+            k,
+        )
+        .clone();
+        self.yuv.read_rgb8(RgbSliceU8::new(&image.rgb, (1280, 720)));
+        let bits = self.enc.encode(&self.yuv).unwrap().to_vec();
+        let mut decoded = false;
+        for nal in nal_units(&bits) {
+            if let Some(frame) = self.dec.decode(nal).unwrap() {
+                frame.write_rgb8(&mut self.rgb);
+                decoded = true;
+            }
+        }
+        assert!(decoded, "frame {k} did not decode");
+        image
+    }
+}
