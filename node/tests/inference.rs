@@ -14,7 +14,7 @@ use serde_json::Value;
 use sha2::{Digest, Sha256};
 
 use deckwatch_node::detect::onnx::{Runtime, YoloModel};
-use deckwatch_node::detect::yolo::{BoxXyxy, DecodeParams, Region, Rgb, Task};
+use deckwatch_node::detect::yolo::{BoxXyxy, DecodeParams, Detection, Region, Rgb, Task};
 use deckwatch_node::detect::DetectError;
 use deckwatch_sim::record::render_frame;
 use deckwatch_sim::render::{Look, Renderer};
@@ -106,18 +106,22 @@ fn rust_inference_equals_python_onnxruntime() {
         let got = vehicles.detect(&img, Region::whole(&img), &params).unwrap();
         let want = f["vehicles"].as_array().unwrap();
         assert_eq!(got.len(), want.len(), "cam{cam:02} frame {k}: vehicles");
-        for (g, w) in got.iter().zip(want) {
-            let wb = fbox(&w["box"]);
-            let ds = (g.score - w["score"].as_f64().unwrap() as f32).abs();
-            worst_box = worst_box.max(box_gap(&g.bbox, &wb));
+        // A detection against Python's: box within 0.5 px, score within 1e-4.
+        let mut same = |what: &str, got: &Detection, want: &Value| {
+            let wb = fbox(&want["box"]);
+            let ds = (got.score - want["score"].as_f64().unwrap() as f32).abs();
+            worst_box = worst_box.max(box_gap(&got.bbox, &wb));
             worst_score = worst_score.max(ds);
             assert!(
-                box_gap(&g.bbox, &wb) <= 0.5 && ds <= 1e-4,
-                "cam{cam:02} frame {k}: vehicle {:?} score {} vs Python {wb:?} score {}",
-                g.bbox,
-                g.score,
-                w["score"]
+                box_gap(&got.bbox, &wb) <= 0.5 && ds <= 1e-4,
+                "cam{cam:02} frame {k}: {what} {:?} score {} vs Python {wb:?} score {}",
+                got.bbox,
+                got.score,
+                want["score"]
             );
+        };
+        for (g, w) in got.iter().zip(want) {
+            same("vehicle", g, w);
             assert_eq!(g.class as u64, w["class"].as_u64().unwrap());
             n_vehicles += 1;
             // The crop: the same rule as Python's, from the same box.
@@ -145,17 +149,7 @@ fn rust_inference_equals_python_onnxruntime() {
             let want_t = w["tires"].as_array().unwrap();
             assert_eq!(got_t.len(), want_t.len(), "cam{cam:02} frame {k}: tires");
             for ((gt, mask), wt) in got_t.iter().zip(want_t) {
-                let wb = fbox(&wt["box"]);
-                let ds = (gt.score - wt["score"].as_f64().unwrap() as f32).abs();
-                worst_box = worst_box.max(box_gap(&gt.bbox, &wb));
-                worst_score = worst_score.max(ds);
-                assert!(
-                    box_gap(&gt.bbox, &wb) <= 0.5 && ds <= 1e-4,
-                    "cam{cam:02} frame {k}: tire {:?} score {} vs Python {wb:?} score {}",
-                    gt.bbox,
-                    gt.score,
-                    wt["score"]
-                );
+                same("tire", gt, wt);
                 let m = mask.as_ref().expect("a tire mask");
                 assert!(
                     m.prob.iter().any(|&p| p > 0.5),
