@@ -543,17 +543,23 @@ pub fn decode_mask(
             }
         }
     }
+    // The letterbox is axis-aligned: interpolation taps per column and per
+    // row, once.
+    let tap = |q: f32, lo: usize, hi: usize, n: usize| {
+        let q = q.clamp(lo as f32, hi as f32) - lo as f32;
+        let a = q.floor() as usize;
+        (a, (a + 1).min(n - 1), q - a as f32)
+    };
+    let cols: Vec<(usize, usize, f32)> = (x0..x1)
+        .map(|x| tap(to_proto(x as f32 + 0.5, 0.0).0, cx0, cx1, gw))
+        .collect();
     let mut prob = Vec::with_capacity(region.width * region.height);
     for y in y0..y1 {
-        for x in x0..x1 {
-            let (qx, qy) = to_proto(x as f32 + 0.5, y as f32 + 0.5);
-            let qx = qx.clamp(cx0 as f32, cx1 as f32) - cx0 as f32;
-            let qy = qy.clamp(cy0 as f32, cy1 as f32) - cy0 as f32;
-            let (ax, ay) = (qx.floor() as usize, qy.floor() as usize);
-            let (bx, by) = ((ax + 1).min(gw - 1), (ay + 1).min(gh - 1));
-            let (fx, fy) = (qx - ax as f32, qy - ay as f32);
-            let top = logit[ay * gw + ax] * (1.0 - fx) + logit[ay * gw + bx] * fx;
-            let bot = logit[by * gw + ax] * (1.0 - fx) + logit[by * gw + bx] * fx;
+        let (ay, by, fy) = tap(to_proto(0.0, y as f32 + 0.5).1, cy0, cy1, gh);
+        let (top_row, bot_row) = (&logit[ay * gw..][..gw], &logit[by * gw..][..gw]);
+        for &(ax, bx, fx) in &cols {
+            let top = top_row[ax] * (1.0 - fx) + top_row[bx] * fx;
+            let bot = bot_row[ax] * (1.0 - fx) + bot_row[bx] * fx;
             let v = top * (1.0 - fy) + bot * fy;
             prob.push(1.0 / (1.0 + (-v).exp()));
         }

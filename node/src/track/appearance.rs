@@ -13,7 +13,8 @@ pub trait Embedder {
     fn embed(&mut self, img: &Rgb<'_>, boxes: &[BoxXyxy]) -> Vec<Vec<f32>>;
 }
 
-/// A joint RGB histogram of the box's central part (`bins³` cells), its
+/// A joint RGB histogram of the box's central part (`bins³` cells, every
+/// `stride`-th pixel of every `stride`-th row), its
 /// square root taken so that the cosine of two descriptors is the
 /// Bhattacharyya coefficient of the histograms: 0 for identical colours,
 /// towards 1 for disjoint ones. The centre (`inner` of the box's width and
@@ -22,6 +23,7 @@ pub trait Embedder {
 pub struct ColourHistogram {
     pub bins: usize,
     pub inner: f32,
+    pub stride: usize,
 }
 
 impl Default for ColourHistogram {
@@ -29,6 +31,7 @@ impl Default for ColourHistogram {
         Self {
             bins: 4,
             inner: 0.8,
+            stride: 2,
         }
     }
 }
@@ -47,9 +50,10 @@ impl ColourHistogram {
         let mut h = vec![0f32; bins * bins * bins];
         let cell = |c: u8| usize::from(c) * bins / 256;
         let mut n = 0usize;
-        for y in y0..y1 {
+        let stride = self.stride.max(1);
+        for y in (y0..y1).step_by(stride) {
             let row = &img.data[(y * img.width + x0) * 3..(y * img.width + x1) * 3];
-            for px in row.chunks_exact(3) {
+            for px in row.chunks_exact(3).step_by(stride) {
                 h[(cell(px[0]) * bins + cell(px[1])) * bins + cell(px[2])] += 1.0;
                 n += 1;
             }
