@@ -37,15 +37,7 @@ fn inputs(
         .detect(img, Region::whole(img), params)
         .expect("vehicle model");
     let feats = emb.embed(img, &dets.iter().map(|d| d.bbox).collect::<Vec<_>>());
-    dets.into_iter()
-        .zip(feats)
-        .map(|(d, feature)| TrackInput {
-            bbox: d.bbox,
-            score: d.score,
-            class: d.class,
-            feature,
-        })
-        .collect()
+    TrackInput::from_detections(&dets, feats)
 }
 
 fn bench(c: &mut Criterion) {

@@ -38,7 +38,7 @@ use deckwatch_proto::{CameraConfig, Side, SyncState};
 use crate::deck::mapping::{DeckMapper, DeckMapping, MapperParams, Quality};
 use crate::deck::pyramid::{rgb_to_gray, Gray};
 use crate::detect::onnx::YoloModel;
-use crate::detect::yolo::{DecodeParams, Region, Rgb};
+use crate::detect::yolo::{BoxXyxy, DecodeParams, Region, Rgb};
 use crate::detect::DetectError;
 use crate::tires::contact::contact_point;
 use crate::track::appearance::{ColourHistogram, Embedder};
@@ -93,6 +93,16 @@ pub enum PipelineError {
     Detect(#[from] DetectError),
     #[error("frame {frame}: {message}")]
     Frame { frame: u64, message: String },
+}
+
+/// A confirmed vehicle matched in this frame.
+#[derive(Debug, Clone, Copy)]
+struct LiveVehicle {
+    id: u64,
+    bbox: BoxXyxy,
+    score: f32,
+    class: usize,
+    velocity: (f32, f32),
 }
 
 /// A tire found in this frame.
@@ -210,28 +220,27 @@ impl Pipeline {
         let t0 = Instant::now();
         let boxes: Vec<_> = dets.iter().map(|d| d.bbox).collect();
         let features = self.embedder.embed(img, &boxes);
-        let inputs: Vec<TrackInput> = dets
-            .iter()
-            .zip(features)
-            .map(|(d, feature)| TrackInput {
-                bbox: d.bbox,
-                score: d.score,
-                class: d.class,
-                feature,
-            })
-            .collect();
+        let inputs = TrackInput::from_detections(&dets, features);
         self.tracker.update(&inputs);
         t.tracking = ms(t0);
 
         // 3 and 4. Tires of every confirmed vehicle seen in this frame.
         let side = camera_side(&mapping);
         let mut vehicles = Vec::new();
-        let live: Vec<_> = self
+        // What the tire stage needs of each confirmed vehicle seen now (the
+        // loop below borrows the models mutably, so not the tracks).
+        let live: Vec<LiveVehicle> = self
             .tracker
             .tracks()
             .iter()
             .filter(|tr| tr.state == TrackState::Confirmed && tr.time_since_update == 0)
-            .cloned()
+            .map(|tr| LiveVehicle {
+                id: tr.id,
+                bbox: tr.bbox,
+                score: tr.score,
+                class: tr.class(),
+                velocity: tr.velocity(),
+            })
             .collect();
         for tr in &live {
             let Some(region) =
@@ -248,7 +257,7 @@ impl Pipeline {
                 (tr.bbox.x1 + tr.bbox.x2) / 2.0,
                 (tr.bbox.y1 + tr.bbox.y2) / 2.0,
             );
-            let travel = travel_direction(&mapping, tr.velocity(), centre);
+            let travel = travel_direction(&mapping, tr.velocity, centre);
             let mut found = Vec::new();
             for d in &tire_dets {
                 let t0 = Instant::now();
@@ -302,9 +311,9 @@ impl Pipeline {
                 .vehicles
                 .layout()
                 .classes
-                .get(tr.class())
+                .get(tr.class)
                 .cloned()
-                .unwrap_or_else(|| format!("class{}", tr.class()));
+                .unwrap_or_else(|| format!("class{}", tr.class));
             vehicles.push(VehicleObservation {
                 track: tr.id,
                 class,

@@ -8,8 +8,9 @@
 //! Runtime library (`deploy/install-deps.sh` fetches it; the path is
 //! `$DECKWATCH_ORT_LIB`, by default `.deps/onnxruntime/` of the repository).
 
-use std::path::{Path, PathBuf};
+mod common;
 
+use common::{ort_library, repo, runtime, tire_model, vehicle_model};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
@@ -20,23 +21,6 @@ use deckwatch_sim::record::render_frame;
 use deckwatch_sim::render::{Look, Renderer};
 use deckwatch_sim::scenario::Scenario;
 use deckwatch_sim::scene::{Rig, DEFAULT_SWAY_DEG};
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn ort_library() -> PathBuf {
-    std::env::var_os("DECKWATCH_ORT_LIB").map_or_else(
-        || repo().join(".deps/onnxruntime/libonnxruntime.so.1.31.1"),
-        PathBuf::from,
-    )
-}
-
-fn runtime() -> &'static Runtime {
-    Runtime::load(&ort_library()).unwrap_or_else(|e| {
-        panic!("{e}\n(run deploy/install-deps.sh, or point DECKWATCH_ORT_LIB at libonnxruntime.so)")
-    })
-}
 
 fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes)
@@ -80,11 +64,8 @@ fn rust_inference_equals_python_onnxruntime() {
             "models/{name} is not the model the fixture was made with: rerun node/tests/fixtures/make_inference_fixtures.py"
         );
     }
-    let rt = runtime();
-    let mut vehicles =
-        YoloModel::load(rt, &repo().join("models/vehicle-det.onnx"), Task::Detect, 1).unwrap();
-    let mut tires =
-        YoloModel::load(rt, &repo().join("models/tire-seg.onnx"), Task::Segment, 1).unwrap();
+    let mut vehicles = vehicle_model();
+    let mut tires = tire_model();
     let margin = fixture["crop_margin"].as_f64().unwrap() as f32;
     let params = DecodeParams::default();
     let scen = Scenario::preset("t07").unwrap();

@@ -8,39 +8,17 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-
-use common::DecodedStream;
-use deckwatch_node::detect::onnx::{Runtime, YoloModel};
-use deckwatch_node::detect::yolo::{Rgb, Task};
+use common::{percentile, tire_model, vehicle_model, DecodedStream};
+use deckwatch_node::detect::yolo::Rgb;
 use deckwatch_node::pipeline::{Frame, Pipeline, PipelineParams};
 use deckwatch_proto::SyncState;
 use deckwatch_sim::record::pixel_truth;
 use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
-
 #[test]
 fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
-    let lib = std::env::var_os("DECKWATCH_ORT_LIB").map_or_else(
-        || repo().join(".deps/onnxruntime/libonnxruntime.so.1.31.1"),
-        PathBuf::from,
-    );
-    let rt = Runtime::load(&lib).unwrap();
-    let vehicles =
-        YoloModel::load(rt, &repo().join("models/vehicle-det.onnx"), Task::Detect, 1).unwrap();
-    let tires =
-        YoloModel::load(rt, &repo().join("models/tire-seg.onnx"), Task::Segment, 1).unwrap();
+    let vehicles = vehicle_model();
+    let tires = tire_model();
     let cam = 4;
     let mut stream = DecodedStream::new("t07", cam, DEFAULT_SWAY_DEG);
     let rig = stream.rig.clone();

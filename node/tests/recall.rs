@@ -10,30 +10,17 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use common::DecodedStream;
-use deckwatch_node::detect::onnx::{Runtime, YoloModel};
-use deckwatch_node::detect::yolo::{DecodeParams, Region, Rgb, Task};
+use common::{tire_model, vehicle_model, DecodedStream};
+use deckwatch_node::detect::yolo::{DecodeParams, Region, Rgb};
 use deckwatch_sim::record::pixel_truth;
 use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 fn recall(scenario: &str, cam: u32) -> (usize, usize) {
-    let lib = std::env::var_os("DECKWATCH_ORT_LIB").map_or_else(
-        || repo().join(".deps/onnxruntime/libonnxruntime.so.1.31.1"),
-        PathBuf::from,
-    );
-    let rt = Runtime::load(&lib).unwrap();
-    let mut vehicles =
-        YoloModel::load(rt, &repo().join("models/vehicle-det.onnx"), Task::Detect, 1).unwrap();
-    let mut tires =
-        YoloModel::load(rt, &repo().join("models/tire-seg.onnx"), Task::Segment, 1).unwrap();
+    let mut vehicles = vehicle_model();
+    let mut tires = tire_model();
     let params = DecodeParams::default();
     let mut stream = DecodedStream::new(scenario, cam, DEFAULT_SWAY_DEG);
     let rig = stream.rig.clone();

@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::DecodedStream;
+use common::{percentile, DecodedStream};
 use deckwatch_node::deck::mapping::{DeckMapper, MapperParams, Quality};
 use deckwatch_node::deck::pyramid::{rgb_to_gray, Gray};
 use deckwatch_node::deck::tracker::LandmarkState;
@@ -223,14 +223,6 @@ fn run_all(scenario: &str, cams: &[u32], sway: f64) -> Vec<(u32, Scores)> {
     let mut v = out.into_inner().unwrap();
     v.sort_by_key(|x| x.0);
     v
-}
-
-fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 fn check(scenario: &str, results: &[(u32, Scores)]) {

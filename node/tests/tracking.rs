@@ -11,23 +11,17 @@
 mod common;
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use common::DecodedStream;
-use deckwatch_node::detect::onnx::{Runtime, YoloModel};
-use deckwatch_node::detect::yolo::{BoxXyxy, DecodeParams, Region, Rgb, Task};
+use common::{vehicle_model, DecodedStream};
+use deckwatch_node::detect::yolo::{BoxXyxy, DecodeParams, Region, Rgb};
 use deckwatch_node::track::appearance::{ColourHistogram, Embedder};
 use deckwatch_node::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
 use deckwatch_sim::mesh::decode_id;
 use deckwatch_sim::render::Image;
 use deckwatch_sim::scenario::Scenario;
 use deckwatch_sim::scene::{vehicles_at, DEFAULT_SWAY_DEG};
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 /// The scripted vehicle (motion index) most pixels of `b` show, if any
 /// covers a fifth of the box.
@@ -64,13 +58,7 @@ struct Outcome {
 }
 
 fn run(scenario: &str, cam: u32) -> Outcome {
-    let lib = std::env::var_os("DECKWATCH_ORT_LIB").map_or_else(
-        || repo().join(".deps/onnxruntime/libonnxruntime.so.1.31.1"),
-        PathBuf::from,
-    );
-    let rt = Runtime::load(&lib).unwrap();
-    let mut vehicles =
-        YoloModel::load(rt, &repo().join("models/vehicle-det.onnx"), Task::Detect, 1).unwrap();
+    let mut vehicles = vehicle_model();
     let params = DecodeParams::default();
     let ds_params = DeepSortParams::default();
     let mut tracker = DeepSort::new(ds_params);
@@ -91,16 +79,7 @@ fn run(scenario: &str, cam: u32) -> Outcome {
         let img = Rgb::new(1280, 720, &stream.rgb).unwrap();
         let dets = vehicles.detect(&img, Region::whole(&img), &params).unwrap();
         let feats = emb.embed(&img, &dets.iter().map(|d| d.bbox).collect::<Vec<_>>());
-        let inputs: Vec<TrackInput> = dets
-            .iter()
-            .zip(feats)
-            .map(|(d, feature)| TrackInput {
-                bbox: d.bbox,
-                score: d.score,
-                class: d.class,
-                feature,
-            })
-            .collect();
+        let inputs = TrackInput::from_detections(&dets, feats);
         tracker.update(&inputs);
         for t in tracker.tracks() {
             if t.state != TrackState::Confirmed || t.time_since_update != 0 {

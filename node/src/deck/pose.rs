@@ -272,7 +272,12 @@ impl PoseFit {
                 sigma,
                 Some(p),
             ),
-            None => gauss_newton(k, world, pixels, (r, t), sigma, None),
+            // Without a prior the least-squares pose stands; only the
+            // information needs the noise.
+            None => {
+                let (jtj, _, _) = normal_equations(k, &r, &t, world, pixels);
+                (r, t, jtj / (sigma * sigma))
+            }
         };
         let (_, _, residuals) = normal_equations(k, &r, &t, world, pixels);
         let rms = (residuals.iter().map(|e| e * e).sum::<f64>() / n as f64).sqrt();

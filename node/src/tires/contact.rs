@@ -64,8 +64,8 @@ fn bottom_edge(mask: &Mask, col: usize) -> Option<f32> {
 
 /// The contact point of a tire mask for a vehicle travelling along image
 /// direction `travel` (any length, either sense) at the tire; `None` for
-/// an empty mask or a travel direction that is (nearly) vertical in the
-/// image, where the rule has no answer.
+/// an empty or malformed mask or a travel direction that is (nearly)
+/// vertical in the image, where the rule has no answer.
 pub fn contact_point(mask: &Mask, travel: (f32, f32)) -> Option<ContactPoint> {
     let (dx, dy) = travel;
     let len = (dx * dx + dy * dy).sqrt();
@@ -78,6 +78,9 @@ pub fn contact_point(mask: &Mask, travel: (f32, f32)) -> Option<ContactPoint> {
         (nx, ny) = (-nx, -ny);
     }
     let r = &mask.region;
+    if mask.prob.len() != r.width * r.height {
+        return None;
+    }
     let edges: Vec<Option<f32>> = (0..r.width).map(|c| bottom_edge(mask, c)).collect();
     let columns = edges.iter().filter(|e| e.is_some()).count();
     let score = |c: usize| edges[c].map(|v| nx * ((r.x + c) as f32 + 0.5) + ny * v);

@@ -23,7 +23,7 @@ use pathfinding::matrix::Matrix;
 
 use super::appearance::cosine_distance;
 use super::kalman::{corners, xyah, Gaussian, GATE_CHI2_4};
-use crate::detect::yolo::BoxXyxy;
+use crate::detect::yolo::{BoxXyxy, Detection};
 
 /// Deep SORT's parameters (thesis and paper defaults, except
 /// `max_cosine_distance`; see the module docs).
@@ -56,6 +56,22 @@ pub struct TrackInput {
     pub class: usize,
     /// Unit-length appearance feature (empty: appearance unknown).
     pub feature: Vec<f32>,
+}
+
+impl TrackInput {
+    /// The tracker's inputs from a frame's detections and their features
+    /// (one each, in order).
+    pub fn from_detections(dets: &[Detection], features: Vec<Vec<f32>>) -> Vec<Self> {
+        dets.iter()
+            .zip(features)
+            .map(|(d, feature)| Self {
+                bbox: d.bbox,
+                score: d.score,
+                class: d.class,
+                feature,
+            })
+            .collect()
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

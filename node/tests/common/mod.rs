@@ -1,6 +1,13 @@
-//! Shared by the node's simulator tests: a scenario rendered, H.264-encoded
-//! and decoded frame by frame, as a camera node would receive it.
+//! Shared by the node's tests: a scenario rendered, H.264-encoded and
+//! decoded frame by frame, as a camera node would receive it; the ONNX
+//! Runtime and the committed models; percentiles.
 
+#![allow(dead_code)] // each test crate uses its own part
+
+use std::path::{Path, PathBuf};
+
+use deckwatch_node::detect::onnx::{Runtime, YoloModel};
+use deckwatch_node::detect::yolo::Task;
 use openh264::decoder::Decoder;
 use openh264::encoder::Encoder;
 use openh264::formats::{RgbSliceU8, YUVBuffer};
@@ -71,4 +78,56 @@ impl DecodedStream {
         assert!(decoded, "frame {k} did not decode");
         image
     }
+}
+
+/// The repository's root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `$DECKWATCH_ORT_LIB`, by default the library `deploy/install-deps.sh`
+/// puts in `.deps/onnxruntime/`.
+pub fn ort_library() -> PathBuf {
+    std::env::var_os("DECKWATCH_ORT_LIB").map_or_else(
+        || repo().join(".deps/onnxruntime/libonnxruntime.so.1.31.1"),
+        PathBuf::from,
+    )
+}
+
+/// The process's ONNX Runtime.
+pub fn runtime() -> &'static Runtime {
+    Runtime::load(&ort_library()).unwrap_or_else(|e| {
+        panic!("{e}\n(run deploy/install-deps.sh, or point DECKWATCH_ORT_LIB at libonnxruntime.so)")
+    })
+}
+
+/// The committed vehicle detector.
+pub fn vehicle_model() -> YoloModel {
+    YoloModel::load(
+        runtime(),
+        &repo().join("models/vehicle-det.onnx"),
+        Task::Detect,
+        1,
+    )
+    .unwrap()
+}
+
+/// The committed tire segmenter.
+pub fn tire_model() -> YoloModel {
+    YoloModel::load(
+        runtime(),
+        &repo().join("models/tire-seg.onnx"),
+        Task::Segment,
+        1,
+    )
+    .unwrap()
+}
+
+/// The `q` quantile (nearest rank) of `v`; 0 for none.
+pub fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
 }
