@@ -1,4 +1,5 @@
-//! `deckwatch-node`: what runs on each camera node, as a library.
+//! `deckwatch-node`: what runs on each camera node, as a library, and the
+//! daemon around it (the `deckwatch-node` binary is a thin `main`).
 //!
 //! # Layout
 //!
@@ -11,11 +12,24 @@
 //!   masks.
 //! - [`track`]: Deep SORT vehicle tracking.
 //! - [`tires`]: tire contact points from the tire masks.
+//! - [`motion`]: whether anything moves on the deck (sway compensated), so
+//!   that an empty deck costs little.
 //! - [`pipeline`]: one frame in, one `tires` message out — the phases
 //!   composed, state in a struct, no I/O.
+//! - The daemon's shells: [`config`] (the node's TOML), [`capture`]
+//!   (replay, V4L2, the frame queue), [`clock`] (gpsd and the GPS clock
+//!   model), [`publish`] (Zenoh), [`daemon`] (`run` and `record`),
+//!   [`logging`].
 
+pub mod capture;
+pub mod clock;
+pub mod config;
+pub mod daemon;
 pub mod deck;
 pub mod detect;
+pub mod logging;
+pub mod motion;
 pub mod pipeline;
+pub mod publish;
 pub mod tires;
 pub mod track;

@@ -40,6 +40,7 @@ use crate::deck::pyramid::{rgb_to_gray, Gray};
 use crate::detect::onnx::YoloModel;
 use crate::detect::yolo::{BoxXyxy, DecodeParams, Region, Rgb};
 use crate::detect::DetectError;
+use crate::motion::{MotionGate, MotionParams};
 use crate::tires::contact::contact_point;
 use crate::track::appearance::{ColourHistogram, Embedder};
 use crate::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
@@ -59,6 +60,11 @@ pub struct PipelineParams {
     /// A tire matches its track of the previous frame within this share of
     /// its box width.
     pub tire_gate: f32,
+    /// Skip the models on frames where nothing moves on the deck and no
+    /// vehicle is tracked ([`crate::motion`]); `None` runs them always.
+    pub motion: Option<MotionParams>,
+    /// With `motion`, run the models at least every this many frames.
+    pub check_every: u32,
 }
 
 impl Default for PipelineParams {
@@ -71,6 +77,8 @@ impl Default for PipelineParams {
             crop_margin: 0.1,
             contact_sigma_px: 1.0,
             tire_gate: 0.6,
+            motion: Some(MotionParams::default()),
+            check_every: 15,
         }
     }
 }
@@ -147,6 +155,9 @@ pub struct Pipeline {
     tracker: DeepSort,
     tire_tracks: HashMap<u64, VehicleTires>,
     gray: Vec<u8>,
+    motion: Option<MotionGate>,
+    /// Frames since the models last ran.
+    since_models: u32,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -163,6 +174,7 @@ impl Pipeline {
         tires: YoloModel,
         params: PipelineParams,
     ) -> Self {
+        let motion = params.motion.map(MotionGate::new);
         Self {
             tracker: DeepSort::new(params.deepsort),
             params,
@@ -173,6 +185,8 @@ impl Pipeline {
             mapper: None,
             tire_tracks: HashMap::new(),
             gray: Vec::new(),
+            motion,
+            since_models: 0,
         }
     }
 
@@ -206,6 +220,30 @@ impl Pipeline {
         };
         let mapping = mapper.process(gray);
         t.mapping = ms(t0);
+
+        let mut msg = TiresMessage::new(
+            &self.camera.bridge,
+            &self.camera.camera,
+            f.frame,
+            mapping_info(&mapping),
+        );
+        msg.capture_ns = f.capture_ns;
+        msg.gps_ns = f.gps_ns;
+        msg.sync = f.sync;
+        msg.gps_sigma_ns = f.gps_sigma_ns;
+        if let Some(gate) = &mut self.motion {
+            let moving = gate.update(gray, &mapping).moving;
+            self.since_models += 1;
+            if !moving
+                && self.tracker.tracks().is_empty()
+                && self.since_models < self.params.check_every
+            {
+                msg.static_deck = true;
+                msg.timings_ms = t;
+                return Ok(msg);
+            }
+        }
+        self.since_models = 0;
 
         // 2. Vehicles.
         let t0 = Instant::now();
@@ -330,16 +368,6 @@ impl Pipeline {
         let live_ids: Vec<u64> = self.tracker.tracks().iter().map(|tr| tr.id).collect();
         self.tire_tracks.retain(|id, _| live_ids.contains(id));
 
-        let mut msg = TiresMessage::new(
-            &self.camera.bridge,
-            &self.camera.camera,
-            f.frame,
-            mapping_info(&mapping),
-        );
-        msg.capture_ns = f.capture_ns;
-        msg.gps_ns = f.gps_ns;
-        msg.sync = f.sync;
-        msg.gps_sigma_ns = f.gps_sigma_ns;
         msg.vehicles = vehicles;
         msg.timings_ms = t;
         Ok(msg)

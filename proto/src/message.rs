@@ -30,7 +30,7 @@ use crate::{ProtoError, Side, SyncState, Version};
 /// `format` of [`TiresMessage`].
 pub const TIRES_FORMAT: &str = "deckwatch-tires";
 /// The version of [`TiresMessage`] this build writes and reads.
-pub const TIRES_VERSION: Version = Version::new(1, 0);
+pub const TIRES_VERSION: Version = Version::new(1, 1);
 
 /// `deckwatch/<bridge>/cam/<camera>/tires`.
 pub fn tires_key(bridge: &str, camera: &str) -> String {
@@ -148,6 +148,10 @@ pub struct TiresMessage {
     pub gps_sigma_ns: u64,
     pub mapping: MappingInfo,
     pub vehicles: Vec<VehicleObservation>,
+    /// The models were not run: nothing moved on the deck and no vehicle
+    /// was tracked (added in 1.1).
+    #[serde(default)]
+    pub static_deck: bool,
     pub timings_ms: StageTimings,
 }
 
@@ -173,6 +177,7 @@ impl TiresMessage {
             gps_sigma_ns: 0,
             mapping,
             vehicles: Vec::new(),
+            static_deck: false,
             timings_ms: StageTimings::default(),
         }
     }
@@ -185,14 +190,102 @@ impl TiresMessage {
 
     /// Reads a message that arrived on `key` (named in errors).
     pub fn decode(key: &str, bytes: &[u8]) -> Result<Self, ProtoError> {
-        let path = Path::new(key);
-        let parse = |e: serde_json::Error| ProtoError::Parse {
-            path: path.to_path_buf(),
-            message: format!("not a {TIRES_FORMAT} message: {e}"),
-        };
-        let h: Header = serde_json::from_slice(bytes).map_err(parse)?;
-        Version::check(path, TIRES_FORMAT, &h.format, &h.version, TIRES_VERSION)?;
-        serde_json::from_slice(bytes).map_err(parse)
+        decode_versioned(key, bytes, TIRES_FORMAT, TIRES_VERSION)
+    }
+}
+
+/// Decodes a message of `format` whose major version is `version`'s.
+fn decode_versioned<T: for<'de> Deserialize<'de>>(
+    key: &str,
+    bytes: &[u8],
+    format: &str,
+    version: Version,
+) -> Result<T, ProtoError> {
+    let path = Path::new(key);
+    let parse = |e: serde_json::Error| ProtoError::Parse {
+        path: path.to_path_buf(),
+        message: format!("not a {format} message: {e}"),
+    };
+    let h: Header = serde_json::from_slice(bytes).map_err(parse)?;
+    Version::check(path, format, &h.format, &h.version, version)?;
+    serde_json::from_slice(bytes).map_err(parse)
+}
+
+/// `format` of [`StatusMessage`].
+pub const STATUS_FORMAT: &str = "deckwatch-status";
+/// The version of [`StatusMessage`] this build writes and reads.
+pub const STATUS_VERSION: Version = Version::new(1, 0);
+
+/// A node's periodic health report (`deckwatch/<bridge>/cam/<camera>/status`),
+/// covering the period since the previous one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusMessage {
+    pub format: String,
+    pub version: String,
+    pub bridge: String,
+    pub camera: String,
+    /// `live`, `replay` or `record`.
+    pub mode: String,
+    /// GPS time of the report (host clock through the clock model).
+    pub gps_ns: i64,
+    pub sync: SyncState,
+    /// GPS time minus host clock, ns, when known.
+    pub clock_offset_ns: Option<f64>,
+    pub uptime_s: f64,
+    /// Totals since start.
+    pub frames_in: u64,
+    pub frames_out: u64,
+    /// Frames the live queue dropped (newest wins).
+    pub frames_dropped: u64,
+    /// Frames whose inference was skipped because nothing moved on the deck.
+    pub frames_static: u64,
+    /// Messages held for want of a subscriber, and dropped from that backlog.
+    pub publish_backlog: u64,
+    pub publish_dropped: u64,
+    /// Over the period.
+    pub fps_in: f64,
+    pub fps_out: f64,
+    pub queue_depth: u64,
+    /// Mean stage times of the period's processed frames.
+    pub timings_ms: StageTimings,
+    /// The last frame's mapping.
+    pub mapping: Option<MappingInfo>,
+    pub vehicles_in_view: u32,
+}
+
+impl StatusMessage {
+    pub fn new(bridge: &str, camera: &str, mode: &str) -> Self {
+        Self {
+            format: STATUS_FORMAT.into(),
+            version: STATUS_VERSION.to_string(),
+            bridge: bridge.into(),
+            camera: camera.into(),
+            mode: mode.into(),
+            gps_ns: 0,
+            sync: SyncState::Unsynced,
+            clock_offset_ns: None,
+            uptime_s: 0.0,
+            frames_in: 0,
+            frames_out: 0,
+            frames_dropped: 0,
+            frames_static: 0,
+            publish_backlog: 0,
+            publish_dropped: 0,
+            fps_in: 0.0,
+            fps_out: 0.0,
+            queue_depth: 0,
+            timings_ms: StageTimings::default(),
+            mapping: None,
+            vehicles_in_view: 0,
+        }
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        serde_json::to_vec(self).unwrap_or_default()
+    }
+
+    pub fn decode(key: &str, bytes: &[u8]) -> Result<Self, ProtoError> {
+        decode_versioned(key, bytes, STATUS_FORMAT, STATUS_VERSION)
     }
 }
 

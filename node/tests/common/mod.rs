@@ -131,3 +131,75 @@ pub fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
+
+/// Renders camera `cam` of preset `scenario` (seed 1, default sway) as a
+/// recorded stream into `dir`, as `deckwatch-sim render` would.
+pub fn render_stream(scenario: &str, cam: u32, dir: &Path) {
+    let job = deckwatch_sim::record::RenderJob {
+        scenario: Scenario::preset(scenario).unwrap(),
+        cameras: vec![cam],
+        seed: 1,
+        sway_deg: deckwatch_sim::scene::DEFAULT_SWAY_DEG,
+        width: 1280,
+        height: 720,
+        look: Look::default(),
+        out: dir.to_path_buf(),
+        png_every: 0,
+        bitrate_bps: 8_000_000,
+        threads: 1,
+    };
+    deckwatch_sim::record::render_camera(&job, cam, dir, &|| {}).unwrap();
+}
+
+/// A free TCP port on 127.0.0.1 (bound and released; good enough for a
+/// test that binds it right away).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A node config in `dir` for bridge `bridge`, camera `camera`, with the
+/// committed models, connecting to Zenoh at `tcp/127.0.0.1:port`; `extra`
+/// is appended (more sections).
+pub fn node_config(dir: &Path, bridge: &str, camera: &str, port: u16, extra: &str) -> PathBuf {
+    let path = dir.join("node.toml");
+    let text = format!(
+        r#"[node]
+bridge = "{bridge}"
+camera = "{camera}"
+
+[models]
+vehicle = "{vehicle}"
+tire = "{tire}"
+onnxruntime = "{ort}"
+
+[zenoh]
+mode = "peer"
+connect = ["tcp/127.0.0.1:{port}"]
+wait_for_subscriber_s = 20
+
+[log]
+format = "json"
+summary_every_s = 2
+{extra}"#,
+        vehicle = repo().join("models/vehicle-det.onnx").display(),
+        tire = repo().join("models/tire-seg.onnx").display(),
+        ort = ort_library().display(),
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A Zenoh peer listening on `tcp/127.0.0.1:port`, multicast off.
+pub fn zenoh_listener(port: u16) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    zenoh::open(c).wait().unwrap()
+}

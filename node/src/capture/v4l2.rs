@@ -1,0 +1,174 @@
+//! V4L2 capture (the `v4l` crate): USB cameras, and the Pi camera through
+//! its V4L2 interface.
+//!
+//! The device is asked for the camera config's size and frame rate in
+//! `YUYV` (4:2:2, converted to RGB with BT.601 limited-range coefficients)
+//! or `RGB3`; a device that offers neither at that size is an error naming
+//! what it offered instead. Memory-mapped streaming with four buffers.
+//!
+//! Times: V4L2 stamps buffers with `CLOCK_MONOTONIC`; the frame's host time
+//! (the clock the GPS model disciplines) is the realtime clock now minus
+//! the buffer's age on the monotonic clock.
+
+use std::path::{Path, PathBuf};
+
+use rustix::time::{clock_gettime, ClockId};
+use v4l::buffer::Type;
+use v4l::io::mmap::Stream;
+use v4l::io::traits::CaptureStream;
+use v4l::video::Capture as _;
+use v4l::{Device, FourCC};
+
+use super::{Capture, CaptureError, CapturedFrame};
+
+fn ns(t: rustix::time::Timespec) -> i64 {
+    t.tv_sec * 1_000_000_000 + t.tv_nsec
+}
+
+/// BT.601 limited range YUYV → RGB.
+pub fn yuyv_to_rgb(yuyv: &[u8], width: usize, height: usize, rgb: &mut [u8]) {
+    let px = width * height;
+    for i in 0..px / 2 {
+        let (y0, u, y1, v) = (
+            i32::from(yuyv[4 * i]),
+            i32::from(yuyv[4 * i + 1]) - 128,
+            i32::from(yuyv[4 * i + 2]),
+            i32::from(yuyv[4 * i + 3]) - 128,
+        );
+        for (k, y) in [y0, y1].into_iter().enumerate() {
+            let c = 298 * (y - 16);
+            let r = (c + 409 * v + 128) >> 8;
+            let g = (c - 100 * u - 208 * v + 128) >> 8;
+            let b = (c + 516 * u + 128) >> 8;
+            let o = 3 * (2 * i + k);
+            rgb[o] = r.clamp(0, 255) as u8;
+            rgb[o + 1] = g.clamp(0, 255) as u8;
+            rgb[o + 2] = b.clamp(0, 255) as u8;
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pixels {
+    Yuyv,
+    Rgb3,
+}
+
+/// An open V4L2 device, streaming.
+pub struct V4l2 {
+    path: PathBuf,
+    stream: Stream<'static>,
+    pixels: Pixels,
+    width: u32,
+    height: u32,
+    fps: f64,
+    frame: u64,
+}
+
+impl V4l2 {
+    /// Opens `device` at `width`×`height` and `fps`.
+    pub fn open(device: &Path, width: u32, height: u32, fps: f64) -> Result<Self, CaptureError> {
+        let err = |message: String| CaptureError::Source {
+            path: device.display().to_string(),
+            message,
+        };
+        let dev = Device::with_path(device).map_err(|e| err(format!("cannot open: {e}")))?;
+        let mut chosen = None;
+        let mut offered = Vec::new();
+        for (fourcc, pixels) in [(b"YUYV", Pixels::Yuyv), (b"RGB3", Pixels::Rgb3)] {
+            let mut fmt = dev.format().map_err(|e| err(format!("format: {e}")))?;
+            fmt.width = width;
+            fmt.height = height;
+            fmt.fourcc = FourCC::new(fourcc);
+            let got = dev
+                .set_format(&fmt)
+                .map_err(|e| err(format!("set format: {e}")))?;
+            if got.fourcc == fmt.fourcc && got.width == width && got.height == height {
+                chosen = Some(pixels);
+                break;
+            }
+            offered.push(format!("{} {}x{}", got.fourcc, got.width, got.height));
+        }
+        let pixels = chosen.ok_or_else(|| {
+            err(format!(
+                "no YUYV or RGB3 at {width}x{height}; the device offered {}",
+                offered.join(", ")
+            ))
+        })?;
+        let params = v4l::video::capture::Parameters::with_fps(fps.round().max(1.0) as u32);
+        if let Err(e) = dev.set_params(&params) {
+            tracing::warn!(device = %device.display(), error = %e, "could not set the frame rate");
+        }
+        let stream = Stream::with_buffers(&dev, Type::VideoCapture, 4)
+            .map_err(|e| err(format!("streaming: {e}")))?;
+        tracing::info!(device = %device.display(), width, height, fps, ?pixels, "V4L2 capture");
+        Ok(Self {
+            path: device.to_path_buf(),
+            stream,
+            pixels,
+            width,
+            height,
+            fps,
+            frame: 0,
+        })
+    }
+}
+
+impl Capture for V4l2 {
+    fn format(&self) -> (u32, u32, f64) {
+        (self.width, self.height, self.fps)
+    }
+
+    fn live(&self) -> bool {
+        true
+    }
+
+    fn next_frame(&mut self) -> Result<Option<CapturedFrame>, CaptureError> {
+        let (buf, meta) = self.stream.next().map_err(|e| CaptureError::Source {
+            path: self.path.display().to_string(),
+            message: format!("capture: {e}"),
+        })?;
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut rgb = vec![0u8; w * h * 3];
+        let used = (meta.bytesused as usize).min(buf.len());
+        match self.pixels {
+            Pixels::Yuyv if used >= w * h * 2 => yuyv_to_rgb(&buf[..w * h * 2], w, h, &mut rgb),
+            Pixels::Rgb3 if used >= w * h * 3 => rgb.copy_from_slice(&buf[..w * h * 3]),
+            _ => {
+                return Err(CaptureError::Source {
+                    path: self.path.display().to_string(),
+                    message: format!("frame {}: short buffer ({used} bytes)", self.frame),
+                })
+            }
+        }
+        let mono = meta.timestamp.sec * 1_000_000_000 + meta.timestamp.usec * 1_000;
+        let age = ns(clock_gettime(ClockId::Monotonic)) - mono;
+        let host = ns(clock_gettime(ClockId::Realtime)) - age.max(0);
+        let f = CapturedFrame {
+            frame: self.frame,
+            width: self.width,
+            height: self.height,
+            rgb,
+            capture_ns: mono,
+            host_ns: Some(host),
+            gps: None,
+        };
+        self.frame += 1;
+        Ok(Some(f))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn yuyv_grey_and_colours() {
+        // Black, white (limited range 16/235) and a saturated red.
+        let yuyv = [16, 128, 235, 128, 81, 90, 81, 240];
+        let mut rgb = [0u8; 12];
+        yuyv_to_rgb(&yuyv, 4, 1, &mut rgb);
+        assert_eq!(&rgb[..6], &[0, 0, 0, 255, 255, 255]);
+        assert!(rgb[6] > 240 && rgb[7] < 10 && rgb[8] < 10, "{:?}", &rgb[6..9]);
+    }
+}

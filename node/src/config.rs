@@ -1,0 +1,790 @@
+//! The node's configuration: one TOML file per camera node.
+//!
+//! Every section has defaults except the node's identity; unknown keys are
+//! errors, and every value is checked at start-up by [`NodeConfig::load`],
+//! whose error names the file and the key. Relative paths are relative to
+//! the config file's directory. `deploy/node.toml` is the commented
+//! template; [`NodeConfig::to_toml`] prints the resolved configuration.
+//!
+//! | section | what |
+//! |---|---|
+//! | `[node]` | bridge and camera ids, the camera config file (intrinsics, distortion, landmarks; `proto`'s format) |
+//! | `[models]` | the two ONNX models, the ONNX Runtime library, intra-op threads |
+//! | `[detect]`, `[track]`, `[tires]` | perception thresholds under the names the field uses |
+//! | `[motion]` | skipping inference while nothing moves on the deck |
+//! | `[capture]` | the live camera back-end (`v4l2`, `libcamera`) |
+//! | `[clock]` | gpsd address and the clock model's settings |
+//! | `[zenoh]` | a Zenoh config file plus inline overrides, and how long to wait for a subscriber |
+//! | `[queue]`, `[log]`, `[record]` | queue size, log format and summary period, recording bitrate |
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use deckwatch_proto::CameraConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::deck::mapping::MapperParams;
+use crate::detect::yolo::DecodeParams;
+use crate::motion::MotionParams;
+use crate::pipeline::PipelineParams;
+use crate::track::deepsort::DeepSortParams;
+
+/// A configuration problem, naming the file and the key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    pub path: PathBuf,
+    /// The key (`section.field`), when the problem is one value.
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.key {
+            Some(k) => write!(f, "{}: `{k}`: {}", self.path.display(), self.message),
+            None => write!(f, "{}: {}", self.path.display(), self.message),
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+impl ConfigError {
+    fn key(path: &Path, key: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            key: Some(key.into()),
+            message: message.into(),
+        }
+    }
+}
+
+/// `[node]`: who this node is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeSection {
+    /// Bridge id (the `<bridge>` of the Zenoh keys).
+    pub bridge: String,
+    /// Camera id (the `<camera>` of the Zenoh keys).
+    pub camera: String,
+    /// The camera config (`proto` format: intrinsics, distortion,
+    /// landmarks). Optional for `replay`, which then uses the stream's own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_config: Option<PathBuf>,
+}
+
+/// `[models]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelsSection {
+    /// YOLOv8 detector of vehicles (full frame).
+    pub vehicle: PathBuf,
+    /// YOLOv8-seg tire segmenter (vehicle crops).
+    pub tire: PathBuf,
+    /// `libonnxruntime.so` (e.g. from the PyPI `onnxruntime` wheel).
+    pub onnxruntime: PathBuf,
+    /// Intra-op threads per model (1 was fastest on 2-core machines).
+    #[serde(default = "one")]
+    pub intra_threads: usize,
+}
+
+const fn one() -> usize {
+    1
+}
+
+/// `[detect]`: YOLO decoding (thesis defaults: confidence 0.5, NMS IoU 0.7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectSection {
+    pub vehicle_confidence: f32,
+    pub vehicle_iou: f32,
+    /// Vehicle class names kept (all of the model's when empty).
+    pub vehicle_classes: Vec<String>,
+    pub tire_confidence: f32,
+    pub tire_iou: f32,
+}
+
+impl Default for DetectSection {
+    fn default() -> Self {
+        let d = DecodeParams::default();
+        Self {
+            vehicle_confidence: d.confidence,
+            vehicle_iou: d.iou,
+            vehicle_classes: Vec::new(),
+            tire_confidence: d.confidence,
+            tire_iou: d.iou,
+        }
+    }
+}
+
+/// `[track]`: Deep SORT, under its own names.
+///
+/// `max_cosine_distance` is a cosine distance in [0, 2]: the thesis's
+/// value of 2 accepts every appearance and so disables appearance gating;
+/// 0.3 (the default) separates the built-in colour descriptor of two
+/// trucks while keeping one truck's frames together.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackSection {
+    pub max_cosine_distance: f32,
+    pub nn_budget: usize,
+    pub max_iou_distance: f32,
+    pub max_age: u32,
+    pub n_init: u32,
+}
+
+impl Default for TrackSection {
+    fn default() -> Self {
+        let d = DeepSortParams::default();
+        Self {
+            max_cosine_distance: d.max_cosine_distance,
+            nn_budget: d.nn_budget,
+            max_iou_distance: d.max_iou_distance,
+            max_age: d.max_age,
+            n_init: d.n_init,
+        }
+    }
+}
+
+/// `[tires]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TiresSection {
+    /// Vehicle crops grow by this share of the box on each side.
+    pub crop_margin: f32,
+    /// 1σ uncertainty of a contact pixel, each axis.
+    pub contact_sigma_px: f64,
+    /// A tire matches its previous track within this share of its width.
+    pub tire_gate: f32,
+}
+
+impl Default for TiresSection {
+    fn default() -> Self {
+        let d = PipelineParams::default();
+        Self {
+            crop_margin: d.crop_margin,
+            contact_sigma_px: d.contact_sigma_px,
+            tire_gate: d.tire_gate,
+        }
+    }
+}
+
+/// `[motion]`: inference is skipped on frames where nothing moves on the
+/// deck (after the frame-to-frame sway is compensated through the deck
+/// mapping) and no vehicle is tracked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotionSection {
+    pub enabled: bool,
+    /// A deck sample "moves" when its grey level changes by more than this.
+    pub threshold: u8,
+    /// The deck moves when at least this share of its samples do.
+    pub min_changed: f32,
+    /// Run the detector at least every this many frames regardless.
+    pub check_every: u32,
+}
+
+impl Default for MotionSection {
+    fn default() -> Self {
+        let m = MotionParams::default();
+        Self {
+            enabled: true,
+            threshold: m.threshold,
+            min_changed: m.min_changed,
+            check_every: PipelineParams::default().check_every,
+        }
+    }
+}
+
+/// `[capture]`: the live camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum CaptureSection {
+    /// A V4L2 device (USB cameras; the Pi camera through its V4L2 shim).
+    V4l2 {
+        #[serde(default = "default_device")]
+        device: PathBuf,
+    },
+    /// libcamera (Raspberry Pi OS; the `libcamera` cargo feature).
+    Libcamera {
+        #[serde(default)]
+        camera_index: usize,
+    },
+}
+
+fn default_device() -> PathBuf {
+    PathBuf::from("/dev/video0")
+}
+
+impl Default for CaptureSection {
+    fn default() -> Self {
+        Self::V4l2 {
+            device: default_device(),
+        }
+    }
+}
+
+/// `[clock]`: where GPS time comes from, and the clock model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClockSection {
+    /// `gpsd` (PPS/TOFF and TPV) or `system` (trust the host clock, e.g.
+    /// chrony disciplined by a GPS time server; stamped `coarse`).
+    pub source: ClockSourceKind,
+    /// gpsd's address.
+    pub gpsd: String,
+    /// PPS/TOFF samples agreeing with the fit before the clock is `locked`.
+    pub lock_after: usize,
+    /// Samples kept for the offset-and-drift fit.
+    pub window: usize,
+    /// Without PPS/TOFF for this long, a locked clock is in `holdover`.
+    pub holdover_after_s: f64,
+    /// Holdover ends (back to coarse or unsynced) after this long.
+    pub max_holdover_s: f64,
+    /// A sample further than this from the fit is an outlier (µs).
+    pub outlier_us: f64,
+    /// Reconnect back-off to gpsd: first and longest wait (s).
+    pub reconnect_min_s: f64,
+    pub reconnect_max_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockSourceKind {
+    Gpsd,
+    System,
+}
+
+impl Default for ClockSection {
+    fn default() -> Self {
+        Self {
+            source: ClockSourceKind::Gpsd,
+            gpsd: "127.0.0.1:2947".into(),
+            lock_after: 5,
+            window: 64,
+            holdover_after_s: 3.0,
+            max_holdover_s: 3600.0,
+            outlier_us: 50.0,
+            reconnect_min_s: 0.5,
+            reconnect_max_s: 30.0,
+        }
+    }
+}
+
+/// `[zenoh]`: a Zenoh config file (JSON5) with inline overrides on top.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohSection {
+    /// A Zenoh JSON5 config file; Zenoh's defaults when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub config: Option<PathBuf>,
+    /// `peer` or `client`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mode: Option<String>,
+    /// Endpoints to connect to (`tcp/10.0.0.2:7447`).
+    pub connect: Vec<String>,
+    /// Endpoints to listen on.
+    pub listen: Vec<String>,
+    /// Multicast scouting (off: explicit endpoints only).
+    pub multicast_scouting: bool,
+    /// Further overrides: Zenoh config key → JSON5 value.
+    pub overrides: BTreeMap<String, String>,
+    /// Messages are held (not put) until a subscriber matches, for at most
+    /// this long; replay waits this long and then fails.
+    pub wait_for_subscriber_s: f64,
+    /// Messages held while no subscriber matches (live mode); the oldest
+    /// are dropped and counted beyond it.
+    pub backlog: usize,
+    /// Seconds between `status` messages.
+    pub status_every_s: f64,
+}
+
+impl Default for ZenohSection {
+    fn default() -> Self {
+        Self {
+            config: None,
+            mode: None,
+            connect: Vec::new(),
+            listen: Vec::new(),
+            multicast_scouting: false,
+            overrides: BTreeMap::new(),
+            wait_for_subscriber_s: 30.0,
+            backlog: 900,
+            status_every_s: 5.0,
+        }
+    }
+}
+
+/// `[queue]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QueueSection {
+    /// Frames between capture and processing (live: the newest wins).
+    pub capacity: usize,
+}
+
+impl Default for QueueSection {
+    fn default() -> Self {
+        Self { capacity: 2 }
+    }
+}
+
+/// `[log]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogSection {
+    /// `auto` (pretty on a terminal, JSON otherwise), `pretty` or `json`.
+    pub format: LogFormat,
+    /// A `tracing` filter (`info`, `deckwatch_node=debug`, …); `RUST_LOG`
+    /// wins when set.
+    pub level: String,
+    /// Seconds between summary lines.
+    pub summary_every_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogFormat {
+    Auto,
+    Pretty,
+    Json,
+}
+
+impl Default for LogSection {
+    fn default() -> Self {
+        Self {
+            format: LogFormat::Auto,
+            level: "info".into(),
+            summary_every_s: 10.0,
+        }
+    }
+}
+
+/// `[record]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordSection {
+    /// H.264 bitrate, bits per second.
+    pub bitrate: u32,
+}
+
+impl Default for RecordSection {
+    fn default() -> Self {
+        Self {
+            bitrate: 8_000_000,
+        }
+    }
+}
+
+/// A node's whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeConfig {
+    pub node: NodeSection,
+    pub models: ModelsSection,
+    #[serde(default)]
+    pub detect: DetectSection,
+    #[serde(default)]
+    pub track: TrackSection,
+    #[serde(default)]
+    pub tires: TiresSection,
+    #[serde(default)]
+    pub motion: MotionSection,
+    #[serde(default)]
+    pub capture: CaptureSection,
+    #[serde(default)]
+    pub clock: ClockSection,
+    #[serde(default)]
+    pub zenoh: ZenohSection,
+    #[serde(default)]
+    pub queue: QueueSection,
+    #[serde(default)]
+    pub log: LogSection,
+    #[serde(default)]
+    pub record: RecordSection,
+    /// The file this was read from (for messages).
+    #[serde(skip)]
+    pub source: PathBuf,
+}
+
+impl NodeConfig {
+    /// Reads, resolves (paths relative to the file) and validates a config.
+    /// Files it names are checked to exist; the camera config is parsed and
+    /// validated ([`NodeConfig::camera`]).
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            path: path.to_path_buf(),
+            key: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parses TOML text as if read from `path`.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let mut cfg: Self = toml::from_str(text).map_err(|e| {
+            // One line: where, then what (the parser's own text spans lines).
+            let at = e.span().map(|s| {
+                let before = &text[..s.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                format!("line {line}, column {col}: ")
+            });
+            ConfigError {
+                path: path.to_path_buf(),
+                key: None,
+                message: format!("{}{}", at.unwrap_or_default(), e.message().trim_end()),
+            }
+        })?;
+        cfg.source = path.to_path_buf();
+        let base = path.parent().unwrap_or(Path::new("."));
+        let resolve = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        if let Some(p) = cfg.node.camera_config.as_mut() {
+            resolve(p);
+        }
+        resolve(&mut cfg.models.vehicle);
+        resolve(&mut cfg.models.tire);
+        resolve(&mut cfg.models.onnxruntime);
+        if let Some(p) = cfg.zenoh.config.as_mut() {
+            resolve(p);
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The resolved configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Checks every value; the error names the first bad key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let path = &self.source;
+        let bad = |key: &str, msg: String| Err(ConfigError::key(path, key, msg));
+        for (key, id) in [
+            ("node.bridge", &self.node.bridge),
+            ("node.camera", &self.node.camera),
+        ] {
+            if id.is_empty()
+                || !id
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                return bad(
+                    key,
+                    format!("\"{id}\" is not an id (letters, digits, '-', '_'; it is part of Zenoh keys)"),
+                );
+            }
+        }
+        let files = [
+            ("models.vehicle", &self.models.vehicle, "model"),
+            ("models.tire", &self.models.tire, "model"),
+            ("models.onnxruntime", &self.models.onnxruntime, "ONNX Runtime library"),
+        ];
+        for (key, file, what) in files {
+            if !file.is_file() {
+                return bad(key, format!("{what} {} does not exist", file.display()));
+            }
+        }
+        if let Some(p) = &self.zenoh.config {
+            if !p.is_file() {
+                return bad("zenoh.config", format!("{} does not exist", p.display()));
+            }
+        }
+        if !(1..=64).contains(&self.models.intra_threads) {
+            return bad(
+                "models.intra_threads",
+                format!("{} is not in 1..=64", self.models.intra_threads),
+            );
+        }
+        let d = &self.detect;
+        for (key, v) in [
+            ("detect.vehicle_confidence", d.vehicle_confidence),
+            ("detect.vehicle_iou", d.vehicle_iou),
+            ("detect.tire_confidence", d.tire_confidence),
+            ("detect.tire_iou", d.tire_iou),
+        ] {
+            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                return bad(key, format!("{v} is not in [0, 1]"));
+            }
+        }
+        let t = &self.track;
+        if !(t.max_cosine_distance.is_finite() && (0.0..=2.0).contains(&t.max_cosine_distance)) {
+            return bad(
+                "track.max_cosine_distance",
+                format!("{} is not a cosine distance in [0, 2]", t.max_cosine_distance),
+            );
+        }
+        if !(t.max_iou_distance.is_finite() && (0.0..=1.0).contains(&t.max_iou_distance)) {
+            return bad(
+                "track.max_iou_distance",
+                format!("{} is not in [0, 1]", t.max_iou_distance),
+            );
+        }
+        if t.n_init == 0 {
+            return bad("track.n_init", "must be at least 1".into());
+        }
+        if t.nn_budget == 0 {
+            return bad("track.nn_budget", "must be at least 1".into());
+        }
+        let ti = &self.tires;
+        if !(ti.crop_margin.is_finite() && (0.0..=1.0).contains(&ti.crop_margin)) {
+            return bad("tires.crop_margin", format!("{} is not in [0, 1]", ti.crop_margin));
+        }
+        if !(ti.contact_sigma_px.is_finite() && ti.contact_sigma_px > 0.0) {
+            return bad(
+                "tires.contact_sigma_px",
+                format!("{} is not a positive number of pixels", ti.contact_sigma_px),
+            );
+        }
+        if !(ti.tire_gate.is_finite() && ti.tire_gate > 0.0) {
+            return bad("tires.tire_gate", format!("{} is not positive", ti.tire_gate));
+        }
+        let m = &self.motion;
+        if !(m.min_changed.is_finite() && (0.0..=1.0).contains(&m.min_changed)) {
+            return bad("motion.min_changed", format!("{} is not in [0, 1]", m.min_changed));
+        }
+        if m.check_every == 0 {
+            return bad("motion.check_every", "must be at least 1".into());
+        }
+        let c = &self.clock;
+        if c.source == ClockSourceKind::Gpsd && c.gpsd.parse::<std::net::SocketAddr>().is_err() {
+            return bad(
+                "clock.gpsd",
+                format!("\"{}\" is not an address like 127.0.0.1:2947", c.gpsd),
+            );
+        }
+        if c.lock_after < 2 {
+            return bad("clock.lock_after", "must be at least 2".into());
+        }
+        if c.window < c.lock_after {
+            return bad(
+                "clock.window",
+                format!("{} is smaller than clock.lock_after ({})", c.window, c.lock_after),
+            );
+        }
+        for (key, v) in [
+            ("clock.holdover_after_s", c.holdover_after_s),
+            ("clock.max_holdover_s", c.max_holdover_s),
+            ("clock.outlier_us", c.outlier_us),
+            ("clock.reconnect_min_s", c.reconnect_min_s),
+            ("clock.reconnect_max_s", c.reconnect_max_s),
+            ("zenoh.wait_for_subscriber_s", self.zenoh.wait_for_subscriber_s),
+            ("zenoh.status_every_s", self.zenoh.status_every_s),
+            ("log.summary_every_s", self.log.summary_every_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(key, format!("{v} is not a positive number"));
+            }
+        }
+        if let Some(mode) = &self.zenoh.mode {
+            if !matches!(mode.as_str(), "peer" | "client" | "router") {
+                return bad("zenoh.mode", format!("\"{mode}\" is not peer, client or router"));
+            }
+        }
+        for (i, e) in self.zenoh.connect.iter().chain(&self.zenoh.listen).enumerate() {
+            if !e.contains('/') {
+                let key = if i < self.zenoh.connect.len() {
+                    "zenoh.connect"
+                } else {
+                    "zenoh.listen"
+                };
+                return bad(key, format!("\"{e}\" is not a Zenoh endpoint like tcp/10.0.0.2:7447"));
+            }
+        }
+        if self.queue.capacity == 0 {
+            return bad("queue.capacity", "must be at least 1".into());
+        }
+        if self.record.bitrate < 100_000 {
+            return bad("record.bitrate", format!("{} bit/s is too low", self.record.bitrate));
+        }
+        if tracing_subscriber::EnvFilter::try_new(&self.log.level).is_err() {
+            return bad("log.level", format!("\"{}\" is not a tracing filter", self.log.level));
+        }
+        if let Some(p) = &self.node.camera_config {
+            let cam = self.camera_at(p)?;
+            self.check_camera(&cam, p)?;
+        }
+        Ok(())
+    }
+
+    fn camera_at(&self, p: &Path) -> Result<CameraConfig, ConfigError> {
+        if !p.is_file() {
+            return Err(ConfigError::key(
+                &self.source,
+                "node.camera_config",
+                format!("{} does not exist", p.display()),
+            ));
+        }
+        CameraConfig::load(p).map_err(|e| ConfigError {
+            path: self.source.clone(),
+            key: Some("node.camera_config".into()),
+            message: e.to_string(),
+        })
+    }
+
+    /// The camera config named by `node.camera_config`, if any.
+    pub fn camera(&self) -> Result<Option<CameraConfig>, ConfigError> {
+        self.node
+            .camera_config
+            .as_deref()
+            .map(|p| self.camera_at(p))
+            .transpose()
+    }
+
+    /// Checks that a camera config belongs to this node.
+    pub fn check_camera(&self, cam: &CameraConfig, from: &Path) -> Result<(), ConfigError> {
+        if cam.bridge != self.node.bridge || cam.camera != self.node.camera {
+            return Err(ConfigError::key(
+                &self.source,
+                "node.camera",
+                format!(
+                    "this node is {}/{} but {} describes camera {}/{}",
+                    self.node.bridge,
+                    self.node.camera,
+                    from.display(),
+                    cam.bridge,
+                    cam.camera
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The pipeline's settings; vehicle class names are resolved against
+    /// the detector's classes.
+    pub fn pipeline_params(&self, vehicle_classes: &[String]) -> Result<PipelineParams, ConfigError> {
+        let d = &self.detect;
+        let mut classes = Vec::new();
+        for name in &d.vehicle_classes {
+            match vehicle_classes.iter().position(|c| c == name) {
+                Some(i) => classes.push(i),
+                None => {
+                    return Err(ConfigError::key(
+                        &self.source,
+                        "detect.vehicle_classes",
+                        format!(
+                            "\"{name}\" is not a class of {} (it has {})",
+                            self.models.vehicle.display(),
+                            vehicle_classes.join(", ")
+                        ),
+                    ))
+                }
+            }
+        }
+        let t = &self.track;
+        Ok(PipelineParams {
+            mapper: MapperParams::default(),
+            vehicles: DecodeParams {
+                confidence: d.vehicle_confidence,
+                iou: d.vehicle_iou,
+                classes,
+                ..DecodeParams::default()
+            },
+            tires: DecodeParams {
+                confidence: d.tire_confidence,
+                iou: d.tire_iou,
+                ..DecodeParams::default()
+            },
+            deepsort: DeepSortParams {
+                max_cosine_distance: t.max_cosine_distance,
+                nn_budget: t.nn_budget,
+                max_iou_distance: t.max_iou_distance,
+                max_age: t.max_age,
+                n_init: t.n_init,
+            },
+            crop_margin: self.tires.crop_margin,
+            contact_sigma_px: self.tires.contact_sigma_px,
+            tire_gate: self.tires.tire_gate,
+            motion: self.motion.enabled.then_some(MotionParams {
+                threshold: self.motion.threshold,
+                min_changed: self.motion.min_changed,
+            }),
+            check_every: self.motion.check_every,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir_with_files() -> tempfile::TempDir {
+        let d = tempfile::tempdir().expect("tempdir");
+        for f in ["v.onnx", "t.onnx", "libort.so"] {
+            std::fs::write(d.path().join(f), b"x").expect("write");
+        }
+        d
+    }
+
+    const MIN: &str = r#"
+[node]
+bridge = "b1"
+camera = "c4"
+[models]
+vehicle = "v.onnx"
+tire = "t.onnx"
+onnxruntime = "libort.so"
+"#;
+
+    #[test]
+    fn a_minimal_config_gets_the_defaults_and_resolved_paths() {
+        let d = dir_with_files();
+        let p = d.path().join("node.toml");
+        let c = NodeConfig::from_toml(MIN, &p).expect("valid");
+        assert_eq!(c.models.vehicle, d.path().join("v.onnx"));
+        assert_eq!(c.track.max_age, 10);
+        assert_eq!(c.detect.vehicle_confidence, 0.5);
+        assert_eq!(c.queue.capacity, 2);
+        // The printed configuration reads back the same.
+        let again = NodeConfig::from_toml(&c.to_toml(), &p).expect("round trip");
+        assert_eq!(again, c);
+    }
+
+    #[test]
+    fn bad_values_name_the_file_and_the_key() {
+        let d = dir_with_files();
+        let p = d.path().join("node.toml");
+        let cases = [
+            ("[track]\nmax_age = 10\nmax_cosine_distance = nan\n", "track.max_cosine_distance"),
+            ("[detect]\nvehicle_iou = 1.5\n", "detect.vehicle_iou"),
+            ("[clock]\ngpsd = \"localhost\"\n", "clock.gpsd"),
+            ("[zenoh]\nconnect = [\"10.0.0.1\"]\n", "zenoh.connect"),
+            ("[queue]\ncapacity = 0\n", "queue.capacity"),
+        ];
+        for (extra, key) in cases {
+            let e = NodeConfig::from_toml(&format!("{MIN}{extra}"), &p).expect_err(extra);
+            assert_eq!(e.key.as_deref(), Some(key), "{e}");
+            assert!(e.to_string().contains("node.toml"), "{e}");
+        }
+        let e = NodeConfig::from_toml(&format!("{MIN}[track]\nmax_ages = 3\n"), &p)
+            .expect_err("unknown key");
+        assert!(e.to_string().contains("max_ages"), "{e}");
+        let e = NodeConfig::from_toml(&MIN.replace("t.onnx", "gone.onnx"), &p)
+            .expect_err("missing model");
+        assert_eq!(e.key.as_deref(), Some("models.tire"), "{e}");
+    }
+
+    #[test]
+    fn capture_back_ends_are_tagged() {
+        let d = dir_with_files();
+        let p = d.path().join("node.toml");
+        let c = NodeConfig::from_toml(
+            &format!("{MIN}[capture]\nkind = \"v4l2\"\ndevice = \"/dev/video2\"\n"),
+            &p,
+        )
+        .expect("valid");
+        assert_eq!(
+            c.capture,
+            CaptureSection::V4l2 {
+                device: "/dev/video2".into()
+            }
+        );
+        assert!(NodeConfig::from_toml(&format!("{MIN}[capture]\nkind = \"usb\"\n"), &p).is_err());
+    }
+}

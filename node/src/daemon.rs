@@ -1,0 +1,683 @@
+//! The daemon: capture → clock → pipeline → Zenoh, as threads around the
+//! pure pipeline, and `record`.
+//!
+//! [`run`] is what `deckwatch-node run` and `replay` call: it loads the
+//! models, opens the capture and Zenoh, tells systemd it is ready, and then
+//! runs two threads — capture (frames into the [`FrameQueue`], stamped with
+//! GPS time) and processing (frames out of the queue through the
+//! [`Pipeline`] into the [`Outbox`]) — until the stream ends or `shutdown`
+//! resolves. On shutdown capture stops, the queue is drained, the last
+//! messages are sent and the Zenoh session is closed; the processing loop
+//! pings the systemd watchdog. [`record`] writes a stream in the project's
+//! format from the live camera.
+
+use std::future::Future;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context, Result};
+use deckwatch_proto::message::{status_key, tires_key, MappingInfo, StageTimings, StatusMessage};
+use deckwatch_proto::stream::{write_stream_metadata, ClockSource, INDEX_HEADER};
+use deckwatch_proto::{CameraConfig, IndexRecord, StreamManifest, SyncState};
+
+use crate::capture::queue::{FrameQueue, Policy};
+use crate::capture::replay::Replay;
+use crate::capture::{Capture, CapturedFrame};
+use crate::clock::gpsd::now_ns;
+use crate::clock::Clock;
+use crate::config::{CaptureSection, NodeConfig};
+use crate::detect::onnx::{Runtime, YoloModel};
+use crate::detect::yolo::{Rgb, Task};
+use crate::pipeline::{Frame, Pipeline};
+use crate::publish::{zenoh_config, Hold, Outbox};
+
+/// How a replay is paced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// At the recorded capture times.
+    Realtime,
+    /// As fast as processing goes.
+    Fast,
+}
+
+/// What the daemon reads frames from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    /// The live camera of `[capture]`.
+    Live,
+    /// A recorded stream.
+    Replay { stream: PathBuf, pace: Pace },
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunReport {
+    pub frames_in: u64,
+    pub frames_out: u64,
+    pub frames_dropped: u64,
+    pub frames_static: u64,
+    pub messages_sent: u64,
+    pub publish_dropped: u64,
+    /// Wall time from the first frame to the last message.
+    pub seconds: f64,
+}
+
+/// Tells systemd (when started by it) how the service is; a no-op otherwise.
+fn notify(state: &[sd_notify::NotifyState<'_>]) {
+    if std::env::var_os("NOTIFY_SOCKET").is_some() {
+        if let Err(e) = sd_notify::notify(false, state) {
+            tracing::debug!(error = %e, "sd_notify failed");
+        }
+    }
+}
+
+/// The two models, loaded with the configured runtime.
+pub fn load_models(cfg: &NodeConfig) -> Result<(YoloModel, YoloModel)> {
+    let rt = Runtime::load(&cfg.models.onnxruntime)
+        .with_context(|| format!("{}: `models.onnxruntime`", cfg.source.display()))?;
+    let t = cfg.models.intra_threads;
+    let v = YoloModel::load(rt, &cfg.models.vehicle, Task::Detect, t)
+        .with_context(|| format!("{}: `models.vehicle`", cfg.source.display()))?;
+    let tire = YoloModel::load(rt, &cfg.models.tire, Task::Segment, t)
+        .with_context(|| format!("{}: `models.tire`", cfg.source.display()))?;
+    Ok((v, tire))
+}
+
+/// Opens the source; returns it with the camera config to use.
+fn open_source(cfg: &NodeConfig, source: &Source) -> Result<(Box<dyn Capture>, CameraConfig)> {
+    let node_camera = cfg.camera()?;
+    match source {
+        Source::Replay { stream, .. } => {
+            let (r, cam) = Replay::open(stream, node_camera.as_ref())?;
+            cfg.check_camera(&cam, stream)?;
+            tracing::info!(stream = %stream.display(), frames = r.frame_count(), "replaying");
+            Ok((Box::new(r), cam))
+        }
+        Source::Live => {
+            let cam = node_camera.ok_or_else(|| {
+                anyhow!(
+                    "{}: `node.camera_config` is required with a live camera",
+                    cfg.source.display()
+                )
+            })?;
+            Ok((open_live(cfg, &cam)?, cam))
+        }
+    }
+}
+
+fn open_live(cfg: &NodeConfig, cam: &CameraConfig) -> Result<Box<dyn Capture>> {
+    match &cfg.capture {
+        #[cfg(feature = "v4l2")]
+        CaptureSection::V4l2 { device } => Ok(Box::new(crate::capture::v4l2::V4l2::open(
+            device, cam.width, cam.height, cam.fps,
+        )?)),
+        #[cfg(not(feature = "v4l2"))]
+        CaptureSection::V4l2 { device } => {
+            let _ = cam;
+            bail!(
+                "capture.kind = \"v4l2\" ({}): this build has no V4L2 back-end (cargo feature `v4l2`)",
+                device.display()
+            )
+        }
+        CaptureSection::Libcamera { .. } => {
+            let _ = cam;
+            bail!(
+                "{}: capture.kind = \"libcamera\" needs libcamera >= 0.4 (Raspberry Pi OS) and a build with it; use kind = \"v4l2\" here",
+                cfg.source.display()
+            )
+        }
+    }
+}
+
+/// Counters shared by the threads, and the status/summary builder.
+#[derive(Default)]
+struct Counters {
+    frames_in: AtomicU64,
+    stop: AtomicBool,
+}
+
+struct Period {
+    start: Instant,
+    frames_in: u64,
+    frames_out: u64,
+    timings: StageTimings,
+    timed: u64,
+}
+
+impl Period {
+    fn new(frames_in: u64, frames_out: u64) -> Self {
+        Self {
+            start: Instant::now(),
+            frames_in,
+            frames_out,
+            timings: StageTimings::default(),
+            timed: 0,
+        }
+    }
+
+    fn add(&mut self, t: &StageTimings) {
+        let s = &mut self.timings;
+        s.mapping += t.mapping;
+        s.preprocess += t.preprocess;
+        s.vehicle_model += t.vehicle_model;
+        s.nms += t.nms;
+        s.tracking += t.tracking;
+        s.tire_model += t.tire_model;
+        s.masks += t.masks;
+        s.contact += t.contact;
+        s.world += t.world;
+        self.timed += 1;
+    }
+
+    fn mean(&self) -> StageTimings {
+        let n = self.timed.max(1) as f64;
+        let t = &self.timings;
+        StageTimings {
+            mapping: t.mapping / n,
+            preprocess: t.preprocess / n,
+            vehicle_model: t.vehicle_model / n,
+            nms: t.nms / n,
+            tracking: t.tracking / n,
+            tire_model: t.tire_model / n,
+            masks: t.masks / n,
+            contact: t.contact / n,
+            world: t.world / n,
+        }
+    }
+}
+
+/// Runs the node on `source` until it ends or `shutdown` resolves.
+pub async fn run(
+    cfg: NodeConfig,
+    source: Source,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<RunReport> {
+    let mode = match source {
+        Source::Live => "live",
+        Source::Replay { .. } => "replay",
+    };
+    let (capture, camera) = open_source(&cfg, &source)?;
+    let cfg2 = cfg.clone();
+    let (vehicles, tires) = tokio::task::spawn_blocking(move || load_models(&cfg2))
+        .await
+        .context("loading the models")??;
+    let params = cfg.pipeline_params(&vehicles.layout().classes)?;
+    let pipeline = Pipeline::new(camera.clone(), vehicles, tires, params);
+    tracing::info!(
+        vehicle = %cfg.models.vehicle.display(),
+        tire = %cfg.models.tire.display(),
+        "models loaded"
+    );
+
+    let clock = match source {
+        Source::Live => Some(Clock::start(&cfg.clock).context("starting the GPS clock")?),
+        Source::Replay { .. } => None,
+    };
+
+    let zc = zenoh_config(&cfg.zenoh)?;
+    let session = zenoh::open(zc)
+        .await
+        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    let (bridge, cam_id) = (cfg.node.bridge.clone(), cfg.node.camera.clone());
+    let hold = match source {
+        Source::Replay { .. } => Hold::Replay {
+            first_wait: Duration::from_secs_f64(cfg.zenoh.wait_for_subscriber_s),
+        },
+        Source::Live => Hold::Live {
+            n: cfg.zenoh.backlog,
+        },
+    };
+    let outbox = Outbox::declare(&session, &tires_key(&bridge, &cam_id), hold)?;
+    let status = Outbox::declare(
+        &session,
+        &status_key(&bridge, &cam_id),
+        Hold::Live { n: 1 },
+    )?;
+    notify(&[sd_notify::NotifyState::Ready]);
+    tracing::info!(key = %tires_key(&bridge, &cam_id), mode, "ready");
+
+    let live = capture.live();
+    let queue = Arc::new(FrameQueue::new(
+        cfg.queue.capacity,
+        if live { Policy::NewestWins } else { Policy::Block },
+    ));
+    let counters = Arc::new(Counters::default());
+    let pace = match source {
+        Source::Replay { pace, .. } => pace,
+        Source::Live => Pace::Fast,
+    };
+    let clock = Arc::new(clock);
+
+    let capture_thread = {
+        let (q, c, clock) = (queue.clone(), counters.clone(), clock.clone());
+        std::thread::Builder::new()
+            .name("capture".into())
+            .spawn(move || capture_loop(capture, &q, &c, clock.as_ref().as_ref(), pace))?
+    };
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let processing_thread = {
+        let (q, c, clock) = (queue.clone(), counters.clone(), clock.clone());
+        let cfg = cfg.clone();
+        std::thread::Builder::new()
+            .name("process".into())
+            .spawn(move || {
+                let r = process_loop(
+                    pipeline,
+                    &q,
+                    &c,
+                    outbox,
+                    status,
+                    clock.as_ref().as_ref(),
+                    &cfg,
+                    mode,
+                );
+                let _ = done_tx.send(());
+                r
+            })?
+    };
+
+    tokio::pin!(shutdown);
+    tokio::select! {
+        _ = &mut shutdown => {
+            tracing::info!("shutting down: draining the queue");
+            notify(&[sd_notify::NotifyState::Stopping]);
+            counters.stop.store(true, Ordering::Relaxed);
+        }
+        _ = done_rx => {}
+    }
+    let joined = tokio::task::spawn_blocking(move || {
+        let cap = capture_thread.join();
+        let proc = processing_thread.join();
+        (cap, proc)
+    })
+    .await
+    .context("joining the threads")?;
+    let capture_result = joined.0.map_err(|_| anyhow!("the capture thread panicked"))?;
+    let report = joined.1.map_err(|_| anyhow!("the processing thread panicked"))??;
+    // Let the last batches leave before the session goes.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow!("closing the Zenoh session: {e}"))?;
+    if let Ok(clock) = Arc::try_unwrap(clock) {
+        if let Some(c) = clock {
+            c.stop();
+        }
+    }
+    capture_result?;
+    tracing::info!(
+        frames_in = report.frames_in,
+        frames_out = report.frames_out,
+        dropped = report.frames_dropped,
+        static_frames = report.frames_static,
+        sent = report.messages_sent,
+        seconds = report.seconds,
+        "done"
+    );
+    Ok(report)
+}
+
+fn stamp(f: &CapturedFrame, clock: Option<&Clock>) -> (i64, SyncState, u64) {
+    if let Some(g) = f.gps {
+        return g;
+    }
+    let host = f.host_ns.unwrap_or(f.capture_ns);
+    match clock {
+        Some(c) => {
+            let s = c.stamp(host);
+            (s.gps_ns, s.sync, s.sigma_ns)
+        }
+        None => (host, SyncState::Unsynced, 1_000_000_000),
+    }
+}
+
+fn capture_loop(
+    mut capture: Box<dyn Capture>,
+    queue: &FrameQueue<(CapturedFrame, (i64, SyncState, u64))>,
+    counters: &Counters,
+    clock: Option<&Clock>,
+    pace: Pace,
+) -> Result<()> {
+    let start = Instant::now();
+    let mut first: Option<i64> = None;
+    let result = loop {
+        if counters.stop.load(Ordering::Relaxed) {
+            break Ok(());
+        }
+        let f = match capture.next_frame() {
+            Ok(Some(f)) => f,
+            Ok(None) => break Ok(()),
+            Err(e) => break Err(anyhow!(e).context("capture")),
+        };
+        if pace == Pace::Realtime {
+            let c0 = *first.get_or_insert(f.capture_ns);
+            let due = Duration::from_nanos((f.capture_ns - c0).max(0) as u64);
+            let now = start.elapsed();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        let t = stamp(&f, clock);
+        counters.frames_in.fetch_add(1, Ordering::Relaxed);
+        if !queue.push((f, t)) {
+            break Ok(());
+        }
+    };
+    queue.close();
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+fn process_loop(
+    mut pipeline: Pipeline,
+    queue: &FrameQueue<(CapturedFrame, (i64, SyncState, u64))>,
+    counters: &Counters,
+    mut outbox: Outbox,
+    mut status_box: Outbox,
+    clock: Option<&Clock>,
+    cfg: &NodeConfig,
+    mode: &str,
+) -> Result<RunReport> {
+    let started = Instant::now();
+    let mut report = RunReport::default();
+    let mut period = Period::new(0, 0);
+    let mut last_status = Instant::now();
+    let mut last_watchdog = Instant::now();
+    let mut last_mapping: Option<MappingInfo> = None;
+    let mut vehicles_in_view = 0u32;
+    let summary_every = Duration::from_secs_f64(cfg.log.summary_every_s);
+    let status_every = Duration::from_secs_f64(cfg.zenoh.status_every_s);
+    let mut last_summary = Instant::now();
+    let mut first_frame: Option<Instant> = None;
+    let result: Result<()> = (|| {
+        while let Some((f, (gps_ns, sync, sigma))) = queue.pop() {
+            first_frame.get_or_insert_with(Instant::now);
+            let image = Rgb {
+                data: &f.rgb,
+                width: f.width as usize,
+                height: f.height as usize,
+            };
+            let msg = pipeline
+                .process(&Frame {
+                    image,
+                    frame: f.frame,
+                    capture_ns: f.capture_ns,
+                    gps_ns,
+                    sync,
+                    gps_sigma_ns: sigma,
+                })
+                .with_context(|| format!("frame {}", f.frame))?;
+            report.frames_out += 1;
+            if msg.static_deck {
+                report.frames_static += 1;
+            }
+            period.add(&msg.timings_ms);
+            vehicles_in_view = msg.vehicles.len() as u32;
+            last_mapping = Some(msg.mapping.clone());
+            outbox.put(msg.encode())?;
+            if last_watchdog.elapsed() >= Duration::from_secs(1) {
+                notify(&[sd_notify::NotifyState::Watchdog]);
+                last_watchdog = Instant::now();
+            }
+            let frames_in = counters.frames_in.load(Ordering::Relaxed);
+            let due_status = last_status.elapsed() >= status_every;
+            let due_summary = last_summary.elapsed() >= summary_every;
+            if due_status || due_summary {
+                let s = status_message(
+                    cfg,
+                    mode,
+                    clock,
+                    started,
+                    &period,
+                    frames_in,
+                    &report,
+                    queue,
+                    &outbox,
+                    last_mapping.clone(),
+                    vehicles_in_view,
+                );
+                if due_status {
+                    status_box.put(s.encode())?;
+                    last_status = Instant::now();
+                }
+                if due_summary {
+                    log_summary(&s);
+                    last_summary = Instant::now();
+                    period = Period::new(frames_in, report.frames_out);
+                }
+            }
+        }
+        outbox.flush()?;
+        Ok(())
+    })();
+    // Whatever happened, say what was done.
+    report.frames_in = counters.frames_in.load(Ordering::Relaxed);
+    report.frames_dropped = queue.dropped();
+    report.messages_sent = outbox.sent;
+    report.publish_dropped = outbox.dropped;
+    report.seconds = first_frame.map_or(0.0, |t| t.elapsed().as_secs_f64());
+    let s = status_message(
+        cfg,
+        mode,
+        clock,
+        started,
+        &period,
+        report.frames_in,
+        &report,
+        queue,
+        &outbox,
+        last_mapping,
+        vehicles_in_view,
+    );
+    log_summary(&s);
+    let _ = status_box.put(s.encode());
+    result.map(|()| report)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn status_message(
+    cfg: &NodeConfig,
+    mode: &str,
+    clock: Option<&Clock>,
+    started: Instant,
+    period: &Period,
+    frames_in: u64,
+    report: &RunReport,
+    queue: &FrameQueue<(CapturedFrame, (i64, SyncState, u64))>,
+    outbox: &Outbox,
+    mapping: Option<MappingInfo>,
+    vehicles_in_view: u32,
+) -> StatusMessage {
+    let mut s = StatusMessage::new(&cfg.node.bridge, &cfg.node.camera, mode);
+    let now = now_ns();
+    match clock {
+        Some(c) => {
+            let st = c.stamp(now);
+            s.gps_ns = st.gps_ns;
+            let (sync, offset) = c.summary();
+            s.sync = sync;
+            s.clock_offset_ns = offset;
+        }
+        None => {
+            s.gps_ns = now;
+            s.sync = SyncState::Unsynced;
+        }
+    }
+    let dt = period.start.elapsed().as_secs_f64().max(1e-9);
+    s.uptime_s = started.elapsed().as_secs_f64();
+    s.frames_in = frames_in;
+    s.frames_out = report.frames_out;
+    s.frames_dropped = queue.dropped();
+    s.frames_static = report.frames_static;
+    s.publish_backlog = outbox.backlog() as u64;
+    s.publish_dropped = outbox.dropped;
+    s.fps_in = (frames_in - period.frames_in.min(frames_in)) as f64 / dt;
+    s.fps_out = (report.frames_out - period.frames_out.min(report.frames_out)) as f64 / dt;
+    s.queue_depth = queue.len() as u64;
+    s.timings_ms = period.mean();
+    s.mapping = mapping;
+    s.vehicles_in_view = vehicles_in_view;
+    s
+}
+
+/// The one summary line.
+fn log_summary(s: &StatusMessage) {
+    let t = &s.timings_ms;
+    let (landmarks, rms) = s
+        .mapping
+        .as_ref()
+        .map_or((0, None), |m| (m.landmarks, m.rms_px));
+    tracing::info!(
+        frames_in = s.frames_in,
+        frames_out = s.frames_out,
+        fps_in = format_args!("{:.1}", s.fps_in),
+        fps_out = format_args!("{:.1}", s.fps_out),
+        queue = s.queue_depth,
+        dropped = s.frames_dropped,
+        static_frames = s.frames_static,
+        backlog = s.publish_backlog,
+        sync = %s.sync,
+        offset_ns = ?s.clock_offset_ns.map(|o| o.round() as i64),
+        landmarks,
+        rms_px = ?rms.map(|r| (r * 1000.0).round() / 1000.0),
+        vehicles = s.vehicles_in_view,
+        mapping_ms = format_args!("{:.2}", t.mapping),
+        vehicle_ms = format_args!("{:.2}", t.preprocess + t.vehicle_model + t.nms),
+        tracking_ms = format_args!("{:.2}", t.tracking),
+        tire_ms = format_args!("{:.2}", t.tire_model + t.masks + t.contact + t.world),
+        "summary"
+    );
+}
+
+/// Records the live camera into a stream directory (`out`), for `duration`
+/// or until `shutdown`. Frames are H.264-encoded as they come; the index
+/// is appended and flushed every frame, so a recording cut by power loss
+/// keeps every frame it indexed (`read_index_partial` reads it back).
+pub async fn record(
+    cfg: NodeConfig,
+    out: PathBuf,
+    duration: Option<Duration>,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<u64> {
+    let (capture, camera) = open_source(&cfg, &Source::Live)?;
+    let clock = Clock::start(&cfg.clock).context("starting the GPS clock")?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let bitrate = cfg.record.bitrate;
+    let source = match cfg.clock.source {
+        crate::config::ClockSourceKind::Gpsd => ClockSource::GpsdPps,
+        crate::config::ClockSourceKind::System => ClockSource::System,
+    };
+    let worker = tokio::task::spawn_blocking(move || {
+        record_frames(capture, &camera, &clock, &out, bitrate, source, duration, &s2)
+    });
+    tokio::pin!(worker);
+    tokio::select! {
+        r = &mut worker => return r.context("recording")?,
+        _ = shutdown => stop.store(true, Ordering::Relaxed),
+    }
+    worker.await.context("recording")?
+}
+
+/// The recording loop, also used by tests with a replayed stream as the
+/// "camera".
+#[allow(clippy::too_many_arguments)]
+pub fn record_frames(
+    mut capture: Box<dyn Capture>,
+    camera: &CameraConfig,
+    clock: &Clock,
+    out: &Path,
+    bitrate: u32,
+    clock_source: ClockSource,
+    duration: Option<Duration>,
+    stop: &AtomicBool,
+) -> Result<u64> {
+    use openh264::encoder::{
+        BitRate, Encoder, EncoderConfig, FrameRate, IntraFramePeriod, RateControlMode,
+    };
+    use openh264::formats::{RgbSliceU8, YUVBuffer};
+    use openh264::OpenH264API;
+
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let (w, h, fps) = capture.format();
+    let mut manifest = StreamManifest::new(w, h, fps, 0, clock_source);
+    manifest.recorder = format!("deckwatch-node {} record", env!("CARGO_PKG_VERSION"));
+    let video_path = out.join(&manifest.video);
+    let mut video = std::io::BufWriter::new(
+        std::fs::File::create(&video_path)
+            .with_context(|| format!("creating {}", video_path.display()))?,
+    );
+    let index_path = out.join(&manifest.index);
+    let mut index_file = std::fs::File::create(&index_path)
+        .with_context(|| format!("creating {}", index_path.display()))?;
+    writeln!(index_file, "{}", INDEX_HEADER.join(","))?;
+    let cfg = EncoderConfig::new()
+        .bitrate(BitRate::from_bps(bitrate))
+        .max_frame_rate(FrameRate::from_hz(fps as f32))
+        .rate_control_mode(RateControlMode::Bitrate)
+        .skip_frames(false)
+        .intra_frame_period(IntraFramePeriod::from_num_frames(fps.round().max(1.0) as u32));
+    let mut enc = Encoder::with_api_config(OpenH264API::from_source(), cfg)
+        .map_err(|e| anyhow!("starting the H.264 encoder: {e}"))?;
+    let mut yuv = YUVBuffer::new(w as usize, h as usize);
+    let mut records: Vec<IndexRecord> = Vec::new();
+    let start = Instant::now();
+    while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| start.elapsed() < d) {
+        let Some(f) = capture.next_frame()? else {
+            break;
+        };
+        let (gps_ns, sync, sigma) = stamp(&f, Some(clock));
+        yuv.read_rgb8(RgbSliceU8::new(&f.rgb, (w as usize, h as usize)));
+        let bits = enc
+            .encode(&yuv)
+            .map_err(|e| anyhow!("frame {}: H.264 encoding: {e}", records.len()))?;
+        bits.write(&mut video)?;
+        video.flush()?;
+        let capture_ns = match records.last() {
+            // The index needs strictly increasing capture times.
+            Some(p) if f.capture_ns <= p.capture_ns => p.capture_ns + 1,
+            _ => f.capture_ns,
+        };
+        let r = IndexRecord {
+            frame: records.len() as u64,
+            capture_ns,
+            gps_ns,
+            sync,
+            gps_sigma_ns: sigma,
+        };
+        writeln!(
+            index_file,
+            "{},{},{},{},{}",
+            r.frame, r.capture_ns, r.gps_ns, r.sync, r.gps_sigma_ns
+        )?;
+        index_file.flush()?;
+        records.push(r);
+    }
+    video.flush()?;
+    manifest.frame_count = records.len() as u64;
+    write_stream_metadata(out, &manifest, camera, &records)?;
+    tracing::info!(frames = records.len(), out = %out.display(), "recorded");
+    Ok(records.len() as u64)
+}
+
+/// Waits for SIGTERM or SIGINT.
+pub async fn signals() {
+    use tokio::signal::unix::{signal, SignalKind};
+    let term = signal(SignalKind::terminate());
+    let int = signal(SignalKind::interrupt());
+    match (term, int) {
+        (Ok(mut t), Ok(mut i)) => {
+            tokio::select! {
+                _ = t.recv() => {},
+                _ = i.recv() => {},
+            }
+        }
+        _ => {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}

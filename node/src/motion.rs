@@ -1,0 +1,148 @@
+//! Does anything move on the deck? The test that lets a node skip the
+//! models on frames of an empty deck.
+//!
+//! A grid of deck points is fixed on the first mapped frame (every
+//! [`GRID_STEP_PX`] pixels of the image that map onto the deck plane). Each
+//! frame, every point is projected through *that frame's* mapping — so the
+//! camera's sway is compensated: for a rotating camera the homography is
+//! exact for everything it sees — and its grey level sampled (bilinear,
+//! averaged over four taps ±1 px, which keeps sub-pixel registration error on
+//! sharp road markings below the threshold). A point whose level changed by
+//! more than `threshold` since the previous frame "moved"; the deck moves
+//! when at least `min_changed` of the points did. Without a mapping the
+//! answer is "moving" (the safe side).
+
+use crate::deck::mapping::{DeckMapping, Quality};
+use crate::deck::pyramid::Gray;
+
+/// Spacing of the sampling grid on the first frame, pixels.
+pub const GRID_STEP_PX: usize = 8;
+
+/// Settings of the motion test.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionParams {
+    pub threshold: u8,
+    pub min_changed: f32,
+}
+
+impl Default for MotionParams {
+    fn default() -> Self {
+        Self {
+            threshold: 24,
+            min_changed: 0.002,
+        }
+    }
+}
+
+/// The motion test with its state (the grid and the previous samples).
+#[derive(Debug, Clone)]
+pub struct MotionGate {
+    params: MotionParams,
+    grid: Vec<[f64; 2]>,
+    /// Previous frame's level per grid point (`None`: outside the image).
+    prev: Vec<Option<f32>>,
+    cur: Vec<Option<f32>>,
+}
+
+/// One frame's verdict.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motion {
+    pub moving: bool,
+    /// Share of the compared points that changed.
+    pub changed: f32,
+    pub compared: usize,
+}
+
+fn bilinear(img: &Gray<'_>, u: f64, v: f64) -> Option<f32> {
+    if !(u >= 0.0 && v >= 0.0) {
+        return None;
+    }
+    let (x0, y0) = (u.floor() as usize, v.floor() as usize);
+    if x0 + 1 >= img.width || y0 + 1 >= img.height {
+        return None;
+    }
+    let (fx, fy) = ((u - x0 as f64) as f32, (v - y0 as f64) as f32);
+    let at = |x: usize, y: usize| f32::from(img.data[y * img.width + x]);
+    let top = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
+    let bottom = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
+    Some(top * (1.0 - fy) + bottom * fy)
+}
+
+fn sample(img: &Gray<'_>, u: f64, v: f64) -> Option<f32> {
+    let mut s = 0.0;
+    for (du, dv) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+        s += bilinear(img, u + du, v + dv)?;
+    }
+    Some(s / 4.0)
+}
+
+impl MotionGate {
+    pub fn new(params: MotionParams) -> Self {
+        Self {
+            params,
+            grid: Vec::new(),
+            prev: Vec::new(),
+            cur: Vec::new(),
+        }
+    }
+
+    /// Deck points sampled.
+    pub fn grid_len(&self) -> usize {
+        self.grid.len()
+    }
+
+    /// Compares this frame with the previous one.
+    pub fn update(&mut self, img: Gray<'_>, mapping: &DeckMapping) -> Motion {
+        let moving = Motion {
+            moving: true,
+            changed: 1.0,
+            compared: 0,
+        };
+        if mapping.quality == Quality::Lost || mapping.fit.is_none() {
+            self.prev.clear();
+            return moving;
+        }
+        if self.grid.is_empty() {
+            for v in (GRID_STEP_PX / 2..img.height).step_by(GRID_STEP_PX) {
+                for u in (GRID_STEP_PX / 2..img.width).step_by(GRID_STEP_PX) {
+                    if let Some(p) = mapping.map(u as f64, v as f64, [[0.0; 2]; 2]) {
+                        self.grid.push([p.x, p.y]);
+                    }
+                }
+            }
+        }
+        self.cur.clear();
+        for p in &self.grid {
+            let s = mapping
+                .project(p[0], p[1])
+                .and_then(|(u, v)| sample(&img, u, v));
+            self.cur.push(s);
+        }
+        let verdict = if self.prev.len() == self.cur.len() {
+            let (mut compared, mut changed) = (0usize, 0usize);
+            let t = f32::from(self.params.threshold);
+            for (a, b) in self.prev.iter().zip(&self.cur) {
+                if let (Some(a), Some(b)) = (a, b) {
+                    compared += 1;
+                    if (a - b).abs() > t {
+                        changed += 1;
+                    }
+                }
+            }
+            if compared == 0 {
+                moving
+            } else {
+                let share = changed as f32 / compared as f32;
+                Motion {
+                    moving: share >= self.params.min_changed,
+                    changed: share,
+                    compared,
+                }
+            }
+        } else {
+            moving
+        };
+        std::mem::swap(&mut self.prev, &mut self.cur);
+        verdict
+    }
+}

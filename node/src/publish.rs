@@ -1,0 +1,179 @@
+//! Publishing over Zenoh: the `tires` message of every processed frame and
+//! the periodic `status`, on the keys of `deckwatch_proto::message`.
+//!
+//! Publishers are declared once, JSON-encoded (`application/json`),
+//! reliable (Zenoh's default), with congestion control `Block` (a slow link slows the node
+//! rather than dropping messages silently).
+//!
+//! **Nothing is put before a subscriber matches.** Zenoh drops samples put
+//! while no route to a subscriber exists, silently. So the [`Outbox`] asks
+//! the publisher's matching status before each put: while nobody matches,
+//! messages wait in a backlog and go out, in order, as soon as a subscriber
+//! appears. In replay the backlog is unbounded and the node waits up to
+//! `wait_for_subscriber_s` for a first subscriber (then fails), because
+//! replay must not lose frames; live, the backlog holds `backlog` messages
+//! and drops (and counts) the oldest beyond that. This was chosen over
+//! Zenoh's publisher cache (zenoh-ext's advanced publisher) because it
+//! needs no cooperation from the subscriber and costs no second crate; an
+//! aggregator restart is covered the same way: the backlog fills while it
+//! is gone.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+use crate::config::ZenohSection;
+
+/// Why publishing failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PublishError {
+    #[error("zenoh config: `{key}`: {message}")]
+    Config { key: String, message: String },
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error("no subscriber matched {key} within {seconds} s")]
+    NoSubscriber { key: String, seconds: f64 },
+}
+
+fn zerr(e: impl std::fmt::Display) -> PublishError {
+    PublishError::Zenoh(e.to_string())
+}
+
+/// The Zenoh config of a `[zenoh]` section: the file (or Zenoh's defaults),
+/// then mode, endpoints, scouting, then the overrides.
+pub fn zenoh_config(cfg: &ZenohSection) -> Result<zenoh::Config, PublishError> {
+    let mut z = match &cfg.config {
+        Some(p) => zenoh::Config::from_file(p).map_err(|e| PublishError::Config {
+            key: "zenoh.config".into(),
+            message: format!("{}: {e}", p.display()),
+        })?,
+        None => zenoh::Config::default(),
+    };
+    let mut set = |key: &str, value: String, from: &str| {
+        z.insert_json5(key, &value)
+            .map_err(|e| PublishError::Config {
+                key: from.into(),
+                message: format!("{key} = {value}: {e}"),
+            })
+    };
+    if let Some(mode) = &cfg.mode {
+        set("mode", format!("\"{mode}\""), "zenoh.mode")?;
+    }
+    let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    if !cfg.connect.is_empty() {
+        set("connect/endpoints", list(&cfg.connect), "zenoh.connect")?;
+    }
+    if !cfg.listen.is_empty() {
+        set("listen/endpoints", list(&cfg.listen), "zenoh.listen")?;
+    }
+    set(
+        "scouting/multicast/enabled",
+        cfg.multicast_scouting.to_string(),
+        "zenoh.multicast_scouting",
+    )?;
+    for (k, v) in &cfg.overrides {
+        set(k, v.clone(), &format!("zenoh.overrides.{k}"))?;
+    }
+    Ok(z)
+}
+
+/// What the outbox does while no subscriber matches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Hold {
+    /// Keep everything; wait this long for the first subscriber, then fail.
+    Replay { first_wait: Duration },
+    /// Keep the newest `n`.
+    Live { n: usize },
+}
+
+/// A declared publisher with its backlog.
+pub struct Outbox {
+    key: String,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    hold: Hold,
+    backlog: VecDeque<Vec<u8>>,
+    matched_once: bool,
+    created: Instant,
+    pub dropped: u64,
+    pub sent: u64,
+}
+
+impl Outbox {
+    pub fn declare(session: &zenoh::Session, key: &str, hold: Hold) -> Result<Self, PublishError> {
+        let publisher = session
+            .declare_publisher(key.to_string())
+            .encoding(Encoding::APPLICATION_JSON)
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(zerr)?;
+        Ok(Self {
+            key: key.into(),
+            publisher,
+            hold,
+            backlog: VecDeque::new(),
+            matched_once: false,
+            created: Instant::now(),
+            dropped: 0,
+            sent: 0,
+        })
+    }
+
+    fn matching(&self) -> Result<bool, PublishError> {
+        Ok(self.publisher.matching_status().wait().map_err(zerr)?.matching())
+    }
+
+    pub fn backlog(&self) -> usize {
+        self.backlog.len()
+    }
+
+    /// Queues `bytes` and sends what can be sent.
+    pub fn put(&mut self, bytes: Vec<u8>) -> Result<(), PublishError> {
+        self.backlog.push_back(bytes);
+        if let Hold::Live { n } = self.hold {
+            while self.backlog.len() > n.max(1) {
+                self.backlog.pop_front();
+                self.dropped += 1;
+            }
+        }
+        self.flush()
+    }
+
+    /// Sends the backlog if a subscriber matches. In replay, waits for the
+    /// first subscriber (and later ones, if they all go away).
+    pub fn flush(&mut self) -> Result<(), PublishError> {
+        if self.backlog.is_empty() {
+            return Ok(());
+        }
+        let mut matched = self.matching()?;
+        if let Hold::Replay { first_wait } = self.hold {
+            let start = Instant::now();
+            while !matched {
+                let waited = if self.matched_once {
+                    start.elapsed()
+                } else {
+                    self.created.elapsed()
+                };
+                if waited >= first_wait {
+                    return Err(PublishError::NoSubscriber {
+                        key: self.key.clone(),
+                        seconds: first_wait.as_secs_f64(),
+                    });
+                }
+                std::thread::sleep(Duration::from_millis(20));
+                matched = self.matching()?;
+            }
+        }
+        if !matched {
+            return Ok(());
+        }
+        self.matched_once = true;
+        while let Some(b) = self.backlog.pop_front() {
+            self.publisher.put(b).wait().map_err(zerr)?;
+            self.sent += 1;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,329 @@
+//! The `deckwatch-node` daemon as a real process: replay into Zenoh,
+//! shutdown on SIGTERM, `check-config` on broken configs; and `record`.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use deckwatch_node::capture::replay::Replay;
+use deckwatch_node::capture::Capture;
+use deckwatch_node::clock::Clock;
+use deckwatch_node::config::NodeConfig;
+use deckwatch_node::daemon::{load_models, record_frames};
+use deckwatch_node::detect::yolo::Rgb;
+use deckwatch_node::pipeline::{Frame, Pipeline};
+use deckwatch_proto::message::{status_key, tires_key, StageTimings, StatusMessage, TiresMessage};
+use deckwatch_proto::stream::{ClockSource, RecordedStream};
+use zenoh::Wait;
+
+const NODE: &str = env!("CARGO_BIN_EXE_deckwatch-node");
+
+/// The t07 camera 4 stream, rendered once per test process.
+fn t07_cam4() -> &'static Path {
+    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = tempfile::tempdir().unwrap();
+        common::render_stream("t07", 4, d.path());
+        d
+    })
+    .path()
+}
+
+/// Kills the child if the test fails before it exits.
+struct Child(std::process::Child);
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.0.try_wait().unwrap() {
+            return s;
+        }
+        assert!(start.elapsed() < limit, "the node did not exit within {limit:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Subscribes to `key` and collects decoded messages in arrival order.
+fn collect(session: &zenoh::Session, key: &str) -> (zenoh::pubsub::Subscriber<()>, mpsc::Receiver<Vec<u8>>) {
+    let (tx, rx) = mpsc::channel();
+    let sub = session
+        .declare_subscriber(key.to_string())
+        .callback(move |s| {
+            let _ = tx.send(s.payload().to_bytes().to_vec());
+        })
+        .wait()
+        .unwrap();
+    (sub, rx)
+}
+
+/// The library pipeline on the same stream with the same config.
+fn library_messages(config: &Path, stream: &Path) -> Vec<TiresMessage> {
+    let cfg = NodeConfig::load(config).unwrap();
+    let (v, t) = load_models(&cfg).unwrap();
+    let (mut replay, cam) = Replay::open(stream, None).unwrap();
+    let params = cfg.pipeline_params(&v.layout().classes).unwrap();
+    let mut p = Pipeline::new(cam, v, t, params);
+    let mut out = Vec::new();
+    while let Some(f) = replay.next_frame().unwrap() {
+        let (gps_ns, sync, sigma) = f.gps.unwrap();
+        let msg = p
+            .process(&Frame {
+                image: Rgb {
+                    data: &f.rgb,
+                    width: f.width as usize,
+                    height: f.height as usize,
+                },
+                frame: f.frame,
+                capture_ns: f.capture_ns,
+                gps_ns,
+                sync,
+                gps_sigma_ns: sigma,
+            })
+            .unwrap();
+        out.push(msg);
+    }
+    out
+}
+
+fn untimed(mut m: TiresMessage) -> TiresMessage {
+    m.timings_ms = StageTimings::default();
+    m
+}
+
+#[test]
+fn replay_publishes_every_frame_in_order_with_the_library_pipelines_tire_points() {
+    let stream = t07_cam4();
+    let rec = RecordedStream::open(stream).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let port = common::free_port();
+    let (bridge, camera) = (rec.camera.bridge.as_str(), rec.camera.camera.as_str());
+    let config = common::node_config(dir.path(), bridge, camera, port, "");
+    let session = common::zenoh_listener(port);
+    let key = tires_key(bridge, camera);
+    let (_sub, rx) = collect(&session, &key);
+    let (_status_sub, status_rx) = collect(&session, &status_key(bridge, camera));
+
+    let mut child = Child(
+        Command::new(NODE)
+            .args(["replay", "--config"])
+            .arg(&config)
+            .arg("--stream")
+            .arg(stream)
+            .args(["--pace", "fast"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let status = wait_exit(&mut child, Duration::from_secs(300));
+    let mut log = String::new();
+    if let Some(mut e) = child.0.stderr.take() {
+        use std::io::Read;
+        let _ = e.read_to_string(&mut log);
+    }
+    assert!(status.success(), "node failed: {status}\n{log}");
+    // JSON log lines, one of them the final summary.
+    assert!(
+        log.lines().any(|l| l.contains("\"message\":\"summary\"")),
+        "no summary line in\n{log}"
+    );
+
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut got = Vec::new();
+    while got.len() < rec.index.len() && Instant::now() < deadline {
+        if let Ok(b) = rx.recv_timeout(Duration::from_millis(100)) {
+            got.push(TiresMessage::decode(&key, &b).unwrap());
+        }
+    }
+    assert_eq!(got.len(), rec.index.len(), "messages received vs frames");
+    for (m, r) in got.iter().zip(&rec.index) {
+        assert_eq!((m.frame, m.gps_ns, m.sync), (r.frame, r.gps_ns, r.sync));
+        assert_eq!(m.capture_ns, r.capture_ns);
+    }
+    let statuses: Vec<StatusMessage> = status_rx
+        .try_iter()
+        .map(|b| StatusMessage::decode("status", &b).unwrap())
+        .collect();
+    let last = statuses.last().expect("a status message");
+    assert_eq!(last.frames_out, rec.index.len() as u64);
+    assert_eq!(last.frames_dropped, 0);
+
+    let lib = library_messages(&config, stream);
+    assert_eq!(lib.len(), got.len());
+    let mut tires = 0;
+    for (a, b) in got.into_iter().zip(lib) {
+        tires += b.vehicles.iter().map(|v| v.tires.len()).sum::<usize>();
+        assert_eq!(untimed(a), untimed(b));
+    }
+    assert!(tires > 50, "only {tires} tire points: the comparison would be empty");
+    eprintln!(
+        "{} frames, {tires} tire points equal to the library's; {} static frames",
+        rec.index.len(),
+        last.frames_static
+    );
+}
+
+#[test]
+fn sigterm_drains_flushes_and_exits_0() {
+    let stream = t07_cam4();
+    let dir = tempfile::tempdir().unwrap();
+    let port = common::free_port();
+    let cam = RecordedStream::open(stream).unwrap().camera;
+    let config = common::node_config(dir.path(), &cam.bridge, &cam.camera, port, "");
+    let session = common::zenoh_listener(port);
+    let key = tires_key(&cam.bridge, &cam.camera);
+    let (_sub, rx) = collect(&session, &key);
+    let mut child = Child(
+        Command::new(NODE)
+            .args(["replay", "--config"])
+            .arg(&config)
+            .arg("--stream")
+            .arg(stream)
+            .args(["--pace", "realtime"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    // Wait for the first messages, then stop it mid-stream.
+    let first = rx.recv_timeout(Duration::from_secs(120)).expect("a first message");
+    let mut got = vec![TiresMessage::decode(&key, &first).unwrap()];
+    std::thread::sleep(Duration::from_millis(1000));
+    let pid = child.0.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let t = Instant::now();
+    let status = wait_exit(&mut child, Duration::from_secs(30));
+    assert!(status.success(), "exit status after SIGTERM: {status}");
+    assert!(t.elapsed() < Duration::from_secs(10), "stop took {:?}", t.elapsed());
+    std::thread::sleep(Duration::from_millis(300));
+    got.extend(rx.try_iter().map(|b| TiresMessage::decode(&key, &b).unwrap()));
+    let frames: Vec<u64> = got.iter().map(|m| m.frame).collect();
+    assert!(frames.len() > 5 && frames.len() < 176, "{} frames", frames.len());
+    assert_eq!(frames, (0..frames.len() as u64).collect::<Vec<_>>(), "gapless from 0");
+}
+
+/// One broken config: what to change, and what the error must name.
+fn broken(dir: &Path, name: &str, edit: &dyn Fn(&str) -> String, camera: Option<String>) -> PathBuf {
+    let d = dir.join(name);
+    std::fs::create_dir_all(&d).unwrap();
+    let base = common::node_config(&d, "b1", "cam04", 7447, "");
+    let mut text = std::fs::read_to_string(&base).unwrap();
+    if let Some(cam) = camera {
+        std::fs::write(d.join("camera.toml"), cam).unwrap();
+        text = text.replace("camera = \"cam04\"\n", "camera = \"cam04\"\ncamera_config = \"camera.toml\"\n");
+    }
+    std::fs::write(&base, edit(&text)).unwrap();
+    base
+}
+
+#[test]
+fn check_config_names_what_is_wrong_and_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let stream = t07_cam4();
+    let cam_text = std::fs::read_to_string(stream.join("camera.toml")).unwrap();
+    let cam_text = cam_text.replace("bridge = \"", "bridge = \"b1\" #").replace("camera = \"", "camera = \"cam04\" #");
+    let landmarks_at = cam_text.find("[[landmark]]").unwrap();
+    let no_landmarks = cam_text[..landmarks_at].to_string();
+    let three: String = {
+        let blocks: Vec<&str> = cam_text[landmarks_at..].split("[[landmark]]").skip(1).take(3).collect();
+        let mut s = no_landmarks.clone();
+        for b in blocks {
+            s.push_str("[[landmark]]");
+            s.push_str(b);
+        }
+        s
+    };
+    let same = |t: &str| t.to_string();
+    let cases: Vec<(&str, PathBuf, &str)> = vec![
+        ("missing landmarks", broken(dir.path(), "a", &same, Some(no_landmarks)), "0 landmarks"),
+        ("3 landmarks", broken(dir.path(), "b", &same, Some(three)), "3 landmarks"),
+        (
+            "NaN",
+            broken(dir.path(), "c", &|t| format!("{t}\n[detect]\nvehicle_confidence = nan\n"), None),
+            "detect.vehicle_confidence",
+        ),
+        (
+            "unknown key",
+            broken(dir.path(), "d", &|t| t.replace("[log]\n", "[log]\nverbosity = 3\n"), None),
+            "verbosity",
+        ),
+        (
+            "missing model",
+            broken(dir.path(), "e", &|t| t.replace("tire-seg.onnx", "tire-seg-v9.onnx"), None),
+            "models.tire",
+        ),
+        (
+            "missing ORT library",
+            broken(dir.path(), "f", &|t| t.replace("libonnxruntime.so", "libonnxruntime-gone.so"), None),
+            "models.onnxruntime",
+        ),
+        (
+            "not an ORT library",
+            broken(dir.path(), "g", &|t| {
+                let fake = dir.path().join("g/libfake.so");
+                std::fs::write(&fake, b"not a library").unwrap();
+                let ort = common::ort_library().display().to_string();
+                t.replace(&ort, &fake.display().to_string())
+            }, None),
+            "libfake.so",
+        ),
+    ];
+    for (what, path, must_name) in &cases {
+        let out = Command::new(NODE).arg("check-config").arg(path).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
+        let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "{what}: one line expected:\n{err}");
+        assert!(lines[0].contains(must_name), "{what}: {err}");
+        assert!(out.stdout.is_empty(), "{what}");
+        eprintln!("{what}: {}", lines[0]);
+    }
+    // The unbroken config prints itself resolved and exits 0.
+    let good = broken(dir.path(), "ok", &same, None);
+    let out = Command::new(NODE).arg("check-config").arg(&good).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed = String::from_utf8(out.stdout).unwrap();
+    assert!(printed.contains("max_cosine_distance = 0.3"), "{printed}");
+}
+
+#[test]
+fn record_writes_a_stream_that_replays_with_its_times() {
+    let stream = t07_cam4();
+    let (replay, cam) = Replay::open(stream, None).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let n = record_frames(
+        Box::new(replay),
+        &cam,
+        &Clock::System,
+        out.path(),
+        8_000_000,
+        ClockSource::System,
+        None,
+        &std::sync::atomic::AtomicBool::new(false),
+    )
+    .unwrap();
+    let src = RecordedStream::open(stream).unwrap();
+    assert_eq!(n, src.index.len() as u64);
+    let rec = RecordedStream::open(out.path()).unwrap();
+    assert_eq!(rec.index.len(), src.index.len());
+    // A replayed frame already has its GPS time: recording keeps it.
+    for (a, b) in rec.index.iter().zip(&src.index) {
+        assert_eq!((a.frame, a.capture_ns, a.gps_ns, a.sync), (b.frame, b.capture_ns, b.gps_ns, b.sync));
+    }
+    let (mut again, _) = Replay::open(out.path(), None).unwrap();
+    let mut frames = 0;
+    while again.next_frame().unwrap().is_some() {
+        frames += 1;
+    }
+    assert_eq!(frames, src.index.len());
+}
