@@ -3,9 +3,10 @@
 //!
 //! [`run`] is what `deckwatch-node run` and `replay` call: it loads the
 //! models, opens the capture and Zenoh, tells systemd it is ready, and then
-//! runs two threads — capture (frames into the [`FrameQueue`], stamped with
-//! GPS time) and processing (frames out of the queue through the
-//! [`Pipeline`] into the [`Outbox`]) — until the stream ends or `shutdown`
+//! runs two threads — capture (frames decoded or grabbed, stamped with GPS
+//! time, mapped by the pipeline's [`DeckStage`], into the [`FrameQueue`])
+//! and processing (frames out of the queue through the pipeline's
+//! [`Perception`] into the [`Outbox`]) — until the stream ends or `shutdown`
 //! resolves. On shutdown capture stops, the queue is drained, the last
 //! messages are sent and the Zenoh session is closed; the processing loop
 //! pings the systemd watchdog. [`record`] writes a stream in the project's
@@ -31,7 +32,7 @@ use crate::clock::Clock;
 use crate::config::{CaptureSection, NodeConfig};
 use crate::detect::onnx::{Runtime, YoloModel};
 use crate::detect::yolo::{Rgb, Task};
-use crate::pipeline::{Frame, Pipeline};
+use crate::pipeline::{DeckStage, Frame, Mapped, Perception, Pipeline};
 use crate::publish::{zenoh_config, Hold, Outbox};
 
 /// How a replay is paced.
@@ -205,7 +206,9 @@ pub async fn run(
         .await
         .context("loading the models")??;
     let params = cfg.pipeline_params(&vehicles.layout().classes)?;
-    let pipeline = Pipeline::new(camera.clone(), vehicles, tires, params);
+    // Phase 1 runs in the capture thread (it must see every frame, also
+    // those a live queue drops), phases 2–4 in the processing thread.
+    let (deck, perception) = Pipeline::new(camera.clone(), vehicles, tires, params).into_stages();
     tracing::info!(
         vehicle = %cfg.models.vehicle.display(),
         tire = %cfg.models.tire.display(),
@@ -255,7 +258,7 @@ pub async fn run(
         let (q, c, clock) = (queue.clone(), counters.clone(), clock.clone());
         std::thread::Builder::new()
             .name("capture".into())
-            .spawn(move || capture_loop(capture, &q, &c, clock.as_ref().as_ref(), pace))?
+            .spawn(move || capture_loop(capture, deck, &q, &c, clock.as_ref().as_ref(), pace))?
     };
     let (done_tx, done_rx) = tokio::sync::oneshot::channel();
     let processing_thread = {
@@ -265,7 +268,7 @@ pub async fn run(
             .name("process".into())
             .spawn(move || {
                 let r = process_loop(
-                    pipeline,
+                    perception,
                     &q,
                     &c,
                     outbox,
@@ -321,6 +324,10 @@ pub async fn run(
     Ok(report)
 }
 
+/// A frame on its way from capture to processing: the picture, its GPS
+/// stamp, its phase-1 result.
+type Item = (CapturedFrame, (i64, SyncState, u64), Mapped);
+
 fn stamp(f: &CapturedFrame, clock: Option<&Clock>) -> (i64, SyncState, u64) {
     if let Some(g) = f.gps {
         return g;
@@ -337,7 +344,8 @@ fn stamp(f: &CapturedFrame, clock: Option<&Clock>) -> (i64, SyncState, u64) {
 
 fn capture_loop(
     mut capture: Box<dyn Capture>,
-    queue: &FrameQueue<(CapturedFrame, (i64, SyncState, u64))>,
+    mut deck: DeckStage,
+    queue: &FrameQueue<Item>,
     counters: &Counters,
     clock: Option<&Clock>,
     pace: Pace,
@@ -363,7 +371,16 @@ fn capture_loop(
         }
         let t = stamp(&f, clock);
         counters.frames_in.fetch_add(1, Ordering::Relaxed);
-        if !queue.push((f, t)) {
+        let image = Rgb {
+            data: &f.rgb,
+            width: f.width as usize,
+            height: f.height as usize,
+        };
+        let mapped = match deck.process(&image, f.frame) {
+            Ok(m) => m,
+            Err(e) => break Err(anyhow!(e).context("mapping")),
+        };
+        if !queue.push((f, t, mapped)) {
             break Ok(());
         }
     };
@@ -373,8 +390,8 @@ fn capture_loop(
 
 #[allow(clippy::too_many_arguments)]
 fn process_loop(
-    mut pipeline: Pipeline,
-    queue: &FrameQueue<(CapturedFrame, (i64, SyncState, u64))>,
+    mut perception: Perception,
+    queue: &FrameQueue<Item>,
     counters: &Counters,
     mut outbox: Outbox,
     mut status_box: Outbox,
@@ -394,22 +411,23 @@ fn process_loop(
     let mut last_summary = Instant::now();
     let mut first_frame: Option<Instant> = None;
     let result: Result<()> = (|| {
-        while let Some((f, (gps_ns, sync, sigma))) = queue.pop() {
+        while let Some((f, (gps_ns, sync, sigma), mapped)) = queue.pop() {
             first_frame.get_or_insert_with(Instant::now);
             let image = Rgb {
                 data: &f.rgb,
                 width: f.width as usize,
                 height: f.height as usize,
             };
-            let msg = pipeline
-                .process(&Frame {
-                    image,
-                    frame: f.frame,
-                    capture_ns: f.capture_ns,
-                    gps_ns,
-                    sync,
-                    gps_sigma_ns: sigma,
-                })
+            let frame = Frame {
+                image,
+                frame: f.frame,
+                capture_ns: f.capture_ns,
+                gps_ns,
+                sync,
+                gps_sigma_ns: sigma,
+            };
+            let msg = perception
+                .process(&frame, mapped)
                 .with_context(|| format!("frame {}", f.frame))?;
             report.frames_out += 1;
             if msg.static_deck {
@@ -487,7 +505,7 @@ fn status_message(
     period: &Period,
     frames_in: u64,
     report: &RunReport,
-    queue: &FrameQueue<(CapturedFrame, (i64, SyncState, u64))>,
+    queue: &FrameQueue<Item>,
     outbox: &Outbox,
     mapping: Option<MappingInfo>,
     vehicles_in_view: u32,

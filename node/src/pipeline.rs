@@ -144,20 +144,87 @@ struct VehicleTires {
     centre: (f32, f32),
 }
 
-/// The camera node's per-frame processing, with its state.
-pub struct Pipeline {
+/// Phase 1 and the motion test: what must see every frame (landmark
+/// tracking follows motion from frame to frame), cheap enough to run
+/// beside capture.
+pub struct DeckStage {
+    camera: CameraConfig,
+    params: MapperParams,
+    mapper: Option<DeckMapper>,
+    gray: Vec<u8>,
+    motion: Option<MotionGate>,
+}
+
+/// One frame's phase-1 result, handed to [`Perception`].
+#[derive(Debug, Clone)]
+pub struct Mapped {
+    pub mapping: DeckMapping,
+    /// Whether the deck changed since the previous frame (always `true`
+    /// without a motion gate).
+    pub moving: bool,
+    /// Milliseconds spent (grey conversion, mapping, motion test).
+    pub mapping_ms: f64,
+}
+
+impl DeckStage {
+    pub fn new(camera: CameraConfig, params: MapperParams, motion: Option<MotionParams>) -> Self {
+        Self {
+            camera,
+            params,
+            mapper: None,
+            gray: Vec::new(),
+            motion: motion.map(MotionGate::new),
+        }
+    }
+
+    /// Maps one frame. The first frame also starts the landmark tracker
+    /// (the camera config's landmark pixels refer to it).
+    pub fn process(&mut self, img: &Rgb<'_>, frame: u64) -> Result<Mapped, PipelineError> {
+        let frame_err = |message: String| PipelineError::Frame { frame, message };
+        let t0 = Instant::now();
+        rgb_to_gray(img.data, &mut self.gray);
+        let gray = Gray::new(img.width, img.height, &self.gray)
+            .ok_or_else(|| frame_err("image size does not match its data".into()))?;
+        let mapper = match &mut self.mapper {
+            Some(m) => m,
+            None => self.mapper.insert(
+                DeckMapper::new(&self.camera, gray, self.params)
+                    .map_err(|e| frame_err(e.to_string()))?,
+            ),
+        };
+        let mapping = mapper.process(gray);
+        let moving = match &mut self.motion {
+            Some(gate) => gate.update(gray, &mapping).moving,
+            None => true,
+        };
+        Ok(Mapped {
+            mapping,
+            moving,
+            mapping_ms: ms(t0),
+        })
+    }
+}
+
+/// Phases 2–4 for one camera, with their state: models, Deep SORT, tire
+/// tracks.
+pub struct Perception {
     params: PipelineParams,
     camera: CameraConfig,
     vehicles: YoloModel,
     tires: YoloModel,
     embedder: Box<dyn Embedder + Send>,
-    mapper: Option<DeckMapper>,
     tracker: DeepSort,
     tire_tracks: HashMap<u64, VehicleTires>,
-    gray: Vec<u8>,
-    motion: Option<MotionGate>,
     /// Frames since the models last ran.
     since_models: u32,
+}
+
+/// The camera node's per-frame processing: [`DeckStage`] then
+/// [`Perception`]. The daemon runs the two in different threads
+/// ([`Pipeline::into_stages`]); the result is the same.
+pub struct Pipeline {
+    deck: DeckStage,
+    perception: Perception,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -174,53 +241,48 @@ impl Pipeline {
         tires: YoloModel,
         params: PipelineParams,
     ) -> Self {
-        let motion = params.motion.map(MotionGate::new);
         Self {
-            tracker: DeepSort::new(params.deepsort),
-            params,
-            camera,
-            vehicles,
-            tires,
-            embedder: Box::new(ColourHistogram::default()),
-            mapper: None,
-            tire_tracks: HashMap::new(),
-            gray: Vec::new(),
-            motion,
-            since_models: 0,
+            deck: DeckStage::new(camera.clone(), params.mapper, params.motion),
+            perception: Perception {
+                tracker: DeepSort::new(params.deepsort),
+                params,
+                camera,
+                vehicles,
+                tires,
+                embedder: Box::new(ColourHistogram::default()),
+                tire_tracks: HashMap::new(),
+                since_models: 0,
+            },
         }
     }
 
     /// Replaces the appearance descriptor (e.g. a re-identification model).
     pub fn with_embedder(mut self, embedder: Box<dyn Embedder + Send>) -> Self {
-        self.embedder = embedder;
+        self.perception.embedder = embedder;
         self
     }
 
-    /// Processes one frame. The first frame also starts the landmark
-    /// tracker (the camera config's landmark pixels refer to it).
+    /// Processes one frame.
     pub fn process(&mut self, f: &Frame<'_>) -> Result<TiresMessage, PipelineError> {
+        let m = self.deck.process(&f.image, f.frame)?;
+        self.perception.process(f, m)
+    }
+
+    /// The two stages, to run apart.
+    pub fn into_stages(self) -> (DeckStage, Perception) {
+        (self.deck, self.perception)
+    }
+}
+
+impl Perception {
+    /// Phases 2–4 of a frame whose phase 1 is `mapped`.
+    pub fn process(&mut self, f: &Frame<'_>, mapped: Mapped) -> Result<TiresMessage, PipelineError> {
         let img = &f.image;
-        let frame_err = |message: String| PipelineError::Frame {
-            frame: f.frame,
-            message,
+        let mut t = StageTimings {
+            mapping: mapped.mapping_ms,
+            ..StageTimings::default()
         };
-        let mut t = StageTimings::default();
-
-        // 1. Mapping.
-        let t0 = Instant::now();
-        rgb_to_gray(img.data, &mut self.gray);
-        let gray = Gray::new(img.width, img.height, &self.gray)
-            .ok_or_else(|| frame_err("image size does not match its data".into()))?;
-        let mapper = match &mut self.mapper {
-            Some(m) => m,
-            None => self.mapper.insert(
-                DeckMapper::new(&self.camera, gray, self.params.mapper)
-                    .map_err(|e| frame_err(e.to_string()))?,
-            ),
-        };
-        let mapping = mapper.process(gray);
-        t.mapping = ms(t0);
-
+        let mapping = mapped.mapping;
         let mut msg = TiresMessage::new(
             &self.camera.bridge,
             &self.camera.camera,
@@ -231,10 +293,9 @@ impl Pipeline {
         msg.gps_ns = f.gps_ns;
         msg.sync = f.sync;
         msg.gps_sigma_ns = f.gps_sigma_ns;
-        if let Some(gate) = &mut self.motion {
-            let moving = gate.update(gray, &mapping).moving;
+        if self.params.motion.is_some() {
             self.since_models += 1;
-            if !moving
+            if !mapped.moving
                 && self.tracker.tracks().is_empty()
                 && self.since_models < self.params.check_every
             {

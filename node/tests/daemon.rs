@@ -327,3 +327,57 @@ fn record_writes_a_stream_that_replays_with_its_times() {
     }
     assert_eq!(frames, src.index.len());
 }
+
+#[test]
+fn the_deploy_template_is_a_valid_config() {
+    let template = std::fs::read_to_string(common::repo().join("deploy/node.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let real = |t: &str| {
+        t.replace(
+            "/usr/share/deckwatch/models/",
+            &format!("{}/", common::repo().join("models").display()),
+        )
+        .replace(
+            "/usr/lib/deckwatch/libonnxruntime.so.1.31.1",
+            &common::ort_library().display().to_string(),
+        )
+        .replace("camera_config = \"camera-cam04.toml\"\n", "")
+    };
+    let cfg = NodeConfig::from_toml(&real(&template), &dir.path().join("node.toml")).unwrap();
+    // The values it shows are the defaults.
+    let defaults = NodeConfig::from_toml(
+        &real(
+            "[node]\nbridge = \"mybridge\"\ncamera = \"cam04\"\n[models]\nvehicle = \"/usr/share/deckwatch/models/vehicle-det.onnx\"\ntire = \"/usr/share/deckwatch/models/tire-seg.onnx\"\nonnxruntime = \"/usr/lib/deckwatch/libonnxruntime.so.1.31.1\"\n",
+        ),
+        &dir.path().join("node.toml"),
+    )
+    .unwrap();
+    let mut cfg2 = cfg.clone();
+    cfg2.zenoh.mode = None;
+    cfg2.zenoh.connect.clear();
+    assert_eq!(cfg2, defaults);
+    deckwatch_node::publish::zenoh_config(&cfg.zenoh).unwrap();
+}
+
+#[test]
+fn an_rpicam_vid_recording_replays_with_the_nodes_camera_config() {
+    // What `rpicam-vid --codec h264 --inline -o video.h264 --save-pts
+    // video.pts` leaves on a Pi: the video and its timestamp file only.
+    let src = RecordedStream::open(t07_cam4()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["video.h264", "video.pts"] {
+        std::fs::copy(t07_cam4().join(f), dir.path().join(f)).unwrap();
+    }
+    assert!(Replay::open(dir.path(), None).is_err(), "no camera config: an error");
+    let (mut r, _) = Replay::open(dir.path(), Some(&src.camera)).unwrap();
+    let mut n = 0u64;
+    let t0 = src.index[0].capture_ns;
+    while let Some(f) = r.next_frame().unwrap() {
+        // Capture times from the timestamp file (ms, 3 decimals), relative to the first frame.
+        let want = src.index[f.frame as usize].capture_ns - t0;
+        assert!((f.capture_ns - want).abs() <= 500, "frame {}: {} vs {want}", f.frame, f.capture_ns);
+        assert!(f.gps.is_none(), "no GPS time in an rpicam-vid recording");
+        n += 1;
+    }
+    assert_eq!(n, src.index.len() as u64);
+}

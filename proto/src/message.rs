@@ -327,6 +327,20 @@ mod tests {
     }
 
     #[test]
+    fn status_round_trips_and_is_not_a_tires_message() {
+        let mut s = StatusMessage::new("b1", "04", "live");
+        s.frames_in = 300;
+        s.clock_offset_ns = Some(-1234.5);
+        s.timings_ms.vehicle_model = 17.25;
+        let bytes = s.encode();
+        assert_eq!(StatusMessage::decode("k", &bytes).unwrap(), s);
+        assert!(matches!(
+            TiresMessage::decode("k", &bytes),
+            Err(ProtoError::Version { .. })
+        ));
+    }
+
+    #[test]
     fn round_trips_through_json() {
         let m = sample();
         let bytes = m.encode();

@@ -1,0 +1,145 @@
+//! Replay throughput: frames per second of `deckwatch-node replay --pace
+//! fast` on `t07` camera 4 (1280×720, one intra-op thread), the real
+//! binary publishing into a real Zenoh subscriber on loopback; with the
+//! motion gate on (the default) and off. Then, from the library, where the
+//! time goes per frame: decoding, and the pipeline on frames with a vehicle
+//! in view and on frames of an empty deck, gate on and off.
+//!
+//! `cargo bench -p deckwatch-node --bench replay` (prints medians).
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use deckwatch_node::capture::replay::Replay;
+use deckwatch_node::capture::Capture;
+use deckwatch_node::config::NodeConfig;
+use deckwatch_node::daemon::load_models;
+use deckwatch_node::detect::yolo::Rgb;
+use deckwatch_node::pipeline::{Frame, Pipeline};
+use deckwatch_proto::stream::RecordedStream;
+use zenoh::Wait;
+
+const NODE: &str = env!("CARGO_BIN_EXE_deckwatch-node");
+const RUNS: usize = 3;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// One `replay --pace fast`; frames per second from the node's own "done"
+/// line (first frame to last message, model loading excluded).
+fn replay_fps(config: &std::path::Path, stream: &std::path::Path, port: u16) -> f64 {
+    let session = common::zenoh_listener(port);
+    let cam = RecordedStream::open(stream).unwrap().camera;
+    let _sub = session
+        .declare_subscriber(deckwatch_proto::message::tires_key(&cam.bridge, &cam.camera))
+        .callback(|_| {})
+        .wait()
+        .unwrap();
+    let out = Command::new(NODE)
+        .args(["replay", "--pace", "fast", "--config"])
+        .arg(config)
+        .arg("--stream")
+        .arg(stream)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let log = String::from_utf8_lossy(&out.stderr);
+    let done = log
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find(|v| v["message"] == "done")
+        .expect("a done line");
+    done["frames_out"].as_f64().unwrap() / done["seconds"].as_f64().unwrap()
+}
+
+fn main() {
+    let dir = tempfile::tempdir().unwrap();
+    let stream = dir.path().join("t07-cam04");
+    eprintln!("rendering t07 camera 4 …");
+    common::render_stream("t07", 4, &stream);
+    let cam = RecordedStream::open(&stream).unwrap().camera;
+    for (label, extra) in [
+        ("motion gate on ", ""),
+        ("motion gate off", "\n[motion]\nenabled = false\n"),
+    ] {
+        let cfg_dir = tempfile::tempdir().unwrap();
+        let port = common::free_port();
+        let config = common::node_config(cfg_dir.path(), &cam.bridge, &cam.camera, port, extra);
+        let fps: Vec<f64> = (0..RUNS).map(|_| replay_fps(&config, &stream, port)).collect();
+        println!(
+            "replay --pace fast, t07 cam 4, {label}: median {:.1} fps (runs: {})",
+            median(fps.clone()),
+            fps.iter().map(|f| format!("{f:.1}")).collect::<Vec<_>>().join(", ")
+        );
+    }
+
+    // Where the time goes, per frame (library, one thread).
+    let cfg_dir = tempfile::tempdir().unwrap();
+    let config = common::node_config(cfg_dir.path(), &cam.bridge, &cam.camera, 1, "");
+    let cfg = NodeConfig::load(&config).unwrap();
+    let (mut replay, camera) = Replay::open(&stream, None).unwrap();
+    let mut frames = Vec::new();
+    let mut decode = Vec::new();
+    loop {
+        let t = Instant::now();
+        let Some(f) = replay.next_frame().unwrap() else {
+            break;
+        };
+        decode.push(t.elapsed().as_secs_f64() * 1e3);
+        frames.push(f);
+    }
+    println!("decode (OpenH264, 1280x720): median {:.2} ms/frame", median(decode));
+    let mut busy = Vec::new();
+    for gate in [true, false] {
+        let (v, t) = load_models(&cfg).unwrap();
+        let mut params = cfg.pipeline_params(&v.layout().classes).unwrap();
+        if !gate {
+            params.motion = None;
+        }
+        let mut p = Pipeline::new(camera.clone(), v, t, params);
+        let (mut with_vehicle, mut empty) = (Vec::new(), Vec::new());
+        for (k, f) in frames.iter().enumerate() {
+            let (gps_ns, sync, sigma) = f.gps.unwrap();
+            let t0 = Instant::now();
+            let m = p
+                .process(&Frame {
+                    image: Rgb {
+                        data: &f.rgb,
+                        width: f.width as usize,
+                        height: f.height as usize,
+                    },
+                    frame: f.frame,
+                    capture_ns: f.capture_ns,
+                    gps_ns,
+                    sync,
+                    gps_sigma_ns: sigma,
+                })
+                .unwrap();
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            if gate {
+                busy.push(!m.static_deck);
+            }
+            if !m.vehicles.is_empty() {
+                with_vehicle.push(ms);
+            } else if !busy[k] {
+                // Frames the gate judged still (the same set in both runs).
+                empty.push(ms);
+            }
+        }
+        let label = if gate { "gate on " } else { "gate off" };
+        println!(
+            "pipeline, {label}: median {:.2} ms/frame with a vehicle in view ({} frames), {:.2} ms/frame on an empty deck ({} frames)",
+            median(with_vehicle.clone()),
+            with_vehicle.len(),
+            median(empty.clone()),
+            empty.len()
+        );
+    }
+}
