@@ -7,6 +7,9 @@
 //!
 //! `cargo bench -p deckwatch-node --bench replay` (prints medians).
 
+// A benchmark harness: a failure should stop it loudly.
+#![allow(clippy::unwrap_used)]
+
 #[path = "../tests/common/mod.rs"]
 mod common;
 
@@ -19,6 +22,7 @@ use deckwatch_node::config::NodeConfig;
 use deckwatch_node::daemon::load_models;
 use deckwatch_node::detect::yolo::Rgb;
 use deckwatch_node::pipeline::{Frame, Pipeline};
+use deckwatch_proto::message::TiresMessage;
 use deckwatch_proto::stream::RecordedStream;
 use zenoh::Wait;
 
@@ -30,14 +34,25 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// One `replay --pace fast`; frames per second from the node's own "done"
-/// line (first frame to last message, model loading excluded).
-fn replay_fps(config: &std::path::Path, stream: &std::path::Path, port: u16) -> f64 {
+/// One `replay --pace fast`: frames per second from the node's own "done"
+/// line (first frame to last message, model loading excluded), and over
+/// the stretch of frames with a vehicle in view (from the arrival times of
+/// their messages at the subscriber).
+fn replay_fps(config: &std::path::Path, stream: &std::path::Path, port: u16) -> (f64, f64) {
     let session = common::zenoh_listener(port);
     let cam = RecordedStream::open(stream).unwrap().camera;
+    let key = deckwatch_proto::message::tires_key(&cam.bridge, &cam.camera);
+    let arrivals = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let a2 = arrivals.clone();
+    let k2 = key.clone();
     let _sub = session
-        .declare_subscriber(deckwatch_proto::message::tires_key(&cam.bridge, &cam.camera))
-        .callback(|_| {})
+        .declare_subscriber(key)
+        .callback(move |s| {
+            let m = TiresMessage::decode(&k2, &s.payload().to_bytes()).unwrap();
+            a2.lock()
+                .unwrap()
+                .push((Instant::now(), !m.vehicles.is_empty()));
+        })
         .wait()
         .unwrap();
     let out = Command::new(NODE)
@@ -49,14 +64,24 @@ fn replay_fps(config: &std::path::Path, stream: &std::path::Path, port: u16) -> 
         .stderr(Stdio::piped())
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let log = String::from_utf8_lossy(&out.stderr);
     let done = log
         .lines()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .find(|v| v["message"] == "done")
         .expect("a done line");
-    done["frames_out"].as_f64().unwrap() / done["seconds"].as_f64().unwrap()
+    let whole = done["frames_out"].as_f64().unwrap() / done["seconds"].as_f64().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let a = arrivals.lock().unwrap();
+    let first = a.iter().position(|x| x.1).unwrap();
+    let last = a.iter().rposition(|x| x.1).unwrap();
+    let span = a[last].0.duration_since(a[first].0).as_secs_f64();
+    (whole, (last - first) as f64 / span)
 }
 
 fn main() {
@@ -72,11 +97,23 @@ fn main() {
         let cfg_dir = tempfile::tempdir().unwrap();
         let port = common::free_port();
         let config = common::node_config(cfg_dir.path(), &cam.bridge, &cam.camera, port, extra);
-        let fps: Vec<f64> = (0..RUNS).map(|_| replay_fps(&config, &stream, port)).collect();
+        let runs: Vec<(f64, f64)> = (0..RUNS)
+            .map(|_| replay_fps(&config, &stream, port))
+            .collect();
+        let show = |v: Vec<f64>| {
+            format!(
+                "median {:.1} fps (runs: {})",
+                median(v.clone()),
+                v.iter()
+                    .map(|f| format!("{f:.1}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
         println!(
-            "replay --pace fast, t07 cam 4, {label}: median {:.1} fps (runs: {})",
-            median(fps.clone()),
-            fps.iter().map(|f| format!("{f:.1}")).collect::<Vec<_>>().join(", ")
+            "replay --pace fast, t07 cam 4, {label}: whole stream {}; truck in view {}",
+            show(runs.iter().map(|r| r.0).collect()),
+            show(runs.iter().map(|r| r.1).collect()),
         );
     }
 
@@ -95,7 +132,10 @@ fn main() {
         decode.push(t.elapsed().as_secs_f64() * 1e3);
         frames.push(f);
     }
-    println!("decode (OpenH264, 1280x720): median {:.2} ms/frame", median(decode));
+    println!(
+        "decode (OpenH264, 1280x720): median {:.2} ms/frame",
+        median(decode)
+    );
     let mut busy = Vec::new();
     for gate in [true, false] {
         let (v, t) = load_models(&cfg).unwrap();

@@ -371,9 +371,7 @@ pub struct RecordSection {
 
 impl Default for RecordSection {
     fn default() -> Self {
-        Self {
-            bitrate: 8_000_000,
-        }
+        Self { bitrate: 8_000_000 }
     }
 }
 
@@ -484,7 +482,11 @@ impl NodeConfig {
         let files = [
             ("models.vehicle", &self.models.vehicle, "model"),
             ("models.tire", &self.models.tire, "model"),
-            ("models.onnxruntime", &self.models.onnxruntime, "ONNX Runtime library"),
+            (
+                "models.onnxruntime",
+                &self.models.onnxruntime,
+                "ONNX Runtime library",
+            ),
         ];
         for (key, file, what) in files {
             if !file.is_file() {
@@ -517,7 +519,10 @@ impl NodeConfig {
         if !(t.max_cosine_distance.is_finite() && (0.0..=2.0).contains(&t.max_cosine_distance)) {
             return bad(
                 "track.max_cosine_distance",
-                format!("{} is not a cosine distance in [0, 2]", t.max_cosine_distance),
+                format!(
+                    "{} is not a cosine distance in [0, 2]",
+                    t.max_cosine_distance
+                ),
             );
         }
         if !(t.max_iou_distance.is_finite() && (0.0..=1.0).contains(&t.max_iou_distance)) {
@@ -534,7 +539,10 @@ impl NodeConfig {
         }
         let ti = &self.tires;
         if !(ti.crop_margin.is_finite() && (0.0..=1.0).contains(&ti.crop_margin)) {
-            return bad("tires.crop_margin", format!("{} is not in [0, 1]", ti.crop_margin));
+            return bad(
+                "tires.crop_margin",
+                format!("{} is not in [0, 1]", ti.crop_margin),
+            );
         }
         if !(ti.contact_sigma_px.is_finite() && ti.contact_sigma_px > 0.0) {
             return bad(
@@ -543,11 +551,17 @@ impl NodeConfig {
             );
         }
         if !(ti.tire_gate.is_finite() && ti.tire_gate > 0.0) {
-            return bad("tires.tire_gate", format!("{} is not positive", ti.tire_gate));
+            return bad(
+                "tires.tire_gate",
+                format!("{} is not positive", ti.tire_gate),
+            );
         }
         let m = &self.motion;
         if !(m.min_changed.is_finite() && (0.0..=1.0).contains(&m.min_changed)) {
-            return bad("motion.min_changed", format!("{} is not in [0, 1]", m.min_changed));
+            return bad(
+                "motion.min_changed",
+                format!("{} is not in [0, 1]", m.min_changed),
+            );
         }
         if m.check_every == 0 {
             return bad("motion.check_every", "must be at least 1".into());
@@ -565,7 +579,10 @@ impl NodeConfig {
         if c.window < c.lock_after {
             return bad(
                 "clock.window",
-                format!("{} is smaller than clock.lock_after ({})", c.window, c.lock_after),
+                format!(
+                    "{} is smaller than clock.lock_after ({})",
+                    c.window, c.lock_after
+                ),
             );
         }
         for (key, v) in [
@@ -574,7 +591,10 @@ impl NodeConfig {
             ("clock.outlier_us", c.outlier_us),
             ("clock.reconnect_min_s", c.reconnect_min_s),
             ("clock.reconnect_max_s", c.reconnect_max_s),
-            ("zenoh.wait_for_subscriber_s", self.zenoh.wait_for_subscriber_s),
+            (
+                "zenoh.wait_for_subscriber_s",
+                self.zenoh.wait_for_subscriber_s,
+            ),
             ("zenoh.status_every_s", self.zenoh.status_every_s),
             ("log.summary_every_s", self.log.summary_every_s),
         ] {
@@ -584,27 +604,45 @@ impl NodeConfig {
         }
         if let Some(mode) = &self.zenoh.mode {
             if !matches!(mode.as_str(), "peer" | "client" | "router") {
-                return bad("zenoh.mode", format!("\"{mode}\" is not peer, client or router"));
+                return bad(
+                    "zenoh.mode",
+                    format!("\"{mode}\" is not peer, client or router"),
+                );
             }
         }
-        for (i, e) in self.zenoh.connect.iter().chain(&self.zenoh.listen).enumerate() {
+        for (i, e) in self
+            .zenoh
+            .connect
+            .iter()
+            .chain(&self.zenoh.listen)
+            .enumerate()
+        {
             if !e.contains('/') {
                 let key = if i < self.zenoh.connect.len() {
                     "zenoh.connect"
                 } else {
                     "zenoh.listen"
                 };
-                return bad(key, format!("\"{e}\" is not a Zenoh endpoint like tcp/10.0.0.2:7447"));
+                return bad(
+                    key,
+                    format!("\"{e}\" is not a Zenoh endpoint like tcp/10.0.0.2:7447"),
+                );
             }
         }
         if self.queue.capacity == 0 {
             return bad("queue.capacity", "must be at least 1".into());
         }
         if self.record.bitrate < 100_000 {
-            return bad("record.bitrate", format!("{} bit/s is too low", self.record.bitrate));
+            return bad(
+                "record.bitrate",
+                format!("{} bit/s is too low", self.record.bitrate),
+            );
         }
         if tracing_subscriber::EnvFilter::try_new(&self.log.level).is_err() {
-            return bad("log.level", format!("\"{}\" is not a tracing filter", self.log.level));
+            return bad(
+                "log.level",
+                format!("\"{}\" is not a tracing filter", self.log.level),
+            );
         }
         if let Some(p) = &self.node.camera_config {
             let cam = self.camera_at(p)?;
@@ -658,7 +696,10 @@ impl NodeConfig {
 
     /// The pipeline's settings; vehicle class names are resolved against
     /// the detector's classes.
-    pub fn pipeline_params(&self, vehicle_classes: &[String]) -> Result<PipelineParams, ConfigError> {
+    pub fn pipeline_params(
+        &self,
+        vehicle_classes: &[String],
+    ) -> Result<PipelineParams, ConfigError> {
         let d = &self.detect;
         let mut classes = Vec::new();
         for name in &d.vehicle_classes {
@@ -751,7 +792,10 @@ onnxruntime = "libort.so"
         let d = dir_with_files();
         let p = d.path().join("node.toml");
         let cases = [
-            ("[track]\nmax_age = 10\nmax_cosine_distance = nan\n", "track.max_cosine_distance"),
+            (
+                "[track]\nmax_age = 10\nmax_cosine_distance = nan\n",
+                "track.max_cosine_distance",
+            ),
             ("[detect]\nvehicle_iou = 1.5\n", "detect.vehicle_iou"),
             ("[clock]\ngpsd = \"localhost\"\n", "clock.gpsd"),
             ("[zenoh]\nconnect = [\"10.0.0.1\"]\n", "zenoh.connect"),

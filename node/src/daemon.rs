@@ -234,18 +234,18 @@ pub async fn run(
         },
     };
     let outbox = Outbox::declare(&session, &tires_key(&bridge, &cam_id), hold)?;
-    let status = Outbox::declare(
-        &session,
-        &status_key(&bridge, &cam_id),
-        Hold::Live { n: 1 },
-    )?;
+    let status = Outbox::declare(&session, &status_key(&bridge, &cam_id), Hold::Live { n: 1 })?;
     notify(&[sd_notify::NotifyState::Ready]);
     tracing::info!(key = %tires_key(&bridge, &cam_id), mode, "ready");
 
     let live = capture.live();
     let queue = Arc::new(FrameQueue::new(
         cfg.queue.capacity,
-        if live { Policy::NewestWins } else { Policy::Block },
+        if live {
+            Policy::NewestWins
+        } else {
+            Policy::Block
+        },
     ));
     let counters = Arc::new(Counters::default());
     let pace = match source {
@@ -298,18 +298,20 @@ pub async fn run(
     })
     .await
     .context("joining the threads")?;
-    let capture_result = joined.0.map_err(|_| anyhow!("the capture thread panicked"))?;
-    let report = joined.1.map_err(|_| anyhow!("the processing thread panicked"))??;
+    let capture_result = joined
+        .0
+        .map_err(|_| anyhow!("the capture thread panicked"))?;
+    let report = joined
+        .1
+        .map_err(|_| anyhow!("the processing thread panicked"))??;
     // Let the last batches leave before the session goes.
     tokio::time::sleep(Duration::from_millis(200)).await;
     session
         .close()
         .await
         .map_err(|e| anyhow!("closing the Zenoh session: {e}"))?;
-    if let Ok(clock) = Arc::try_unwrap(clock) {
-        if let Some(c) = clock {
-            c.stop();
-        }
+    if let Ok(Some(c)) = Arc::try_unwrap(clock) {
+        c.stop();
     }
     capture_result?;
     tracing::info!(
@@ -591,7 +593,9 @@ pub async fn record(
         crate::config::ClockSourceKind::System => ClockSource::System,
     };
     let worker = tokio::task::spawn_blocking(move || {
-        record_frames(capture, &camera, &clock, &out, bitrate, source, duration, &s2)
+        record_frames(
+            capture, &camera, &clock, &out, bitrate, source, duration, &s2,
+        )
     });
     tokio::pin!(worker);
     tokio::select! {
@@ -638,7 +642,9 @@ pub fn record_frames(
         .max_frame_rate(FrameRate::from_hz(fps as f32))
         .rate_control_mode(RateControlMode::Bitrate)
         .skip_frames(false)
-        .intra_frame_period(IntraFramePeriod::from_num_frames(fps.round().max(1.0) as u32));
+        .intra_frame_period(IntraFramePeriod::from_num_frames(
+            fps.round().max(1.0) as u32
+        ));
     let mut enc = Encoder::with_api_config(OpenH264API::from_source(), cfg)
         .map_err(|e| anyhow!("starting the H.264 encoder: {e}"))?;
     let mut yuv = YUVBuffer::new(w as usize, h as usize);

@@ -11,7 +11,11 @@ use deckwatch_node::daemon::{self, Pace, Source};
 use deckwatch_node::logging;
 
 #[derive(Parser)]
-#[command(name = "deckwatch-node", version, about = "deckwatch camera node: frames in, tire points out over Zenoh")]
+#[command(
+    name = "deckwatch-node",
+    version,
+    about = "deckwatch camera node: frames in, tire points out over Zenoh"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -131,11 +135,19 @@ fn main() -> ExitCode {
                 let d = duration
                     .filter(|d| d.is_finite() && *d > 0.0)
                     .map(Duration::from_secs_f64);
-                report(daemon::record(cfg, out, d, daemon::signals()).await.map(|_| ()))
+                report(
+                    daemon::record(cfg, out, d, daemon::signals())
+                        .await
+                        .map(|_| ()),
+                )
             }
             None => {
                 let source = replay.unwrap_or(Source::Live);
-                report(daemon::run(cfg, source, daemon::signals()).await.map(|_| ()))
+                report(
+                    daemon::run(cfg, source, daemon::signals())
+                        .await
+                        .map(|_| ()),
+                )
             }
         }
     })

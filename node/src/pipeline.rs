@@ -276,7 +276,11 @@ impl Pipeline {
 
 impl Perception {
     /// Phases 2–4 of a frame whose phase 1 is `mapped`.
-    pub fn process(&mut self, f: &Frame<'_>, mapped: Mapped) -> Result<TiresMessage, PipelineError> {
+    pub fn process(
+        &mut self,
+        f: &Frame<'_>,
+        mapped: Mapped,
+    ) -> Result<TiresMessage, PipelineError> {
         let img = &f.image;
         let mut t = StageTimings {
             mapping: mapped.mapping_ms,

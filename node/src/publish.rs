@@ -19,6 +19,8 @@
 //! is gone.
 
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use zenoh::bytes::Encoding;
@@ -95,6 +97,10 @@ pub struct Outbox {
     publisher: zenoh::pubsub::Publisher<'static>,
     hold: Hold,
     backlog: VecDeque<Vec<u8>>,
+    /// Kept current by a matching listener (asking the publisher's
+    /// matching status on every put costs more than the put).
+    matching: Arc<AtomicBool>,
+    last_asked: Instant,
     matched_once: bool,
     created: Instant,
     pub dropped: u64,
@@ -109,11 +115,23 @@ impl Outbox {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(zerr)?;
+        let matching = Arc::new(AtomicBool::new(false));
+        let m = matching.clone();
+        publisher
+            .matching_listener()
+            .callback(move |s| m.store(s.matching(), Ordering::Relaxed))
+            .background()
+            .wait()
+            .map_err(zerr)?;
+        let now = publisher.matching_status().wait().map_err(zerr)?.matching();
+        matching.fetch_or(now, Ordering::Relaxed);
         Ok(Self {
             key: key.into(),
             publisher,
             hold,
             backlog: VecDeque::new(),
+            matching,
+            last_asked: Instant::now(),
             matched_once: false,
             created: Instant::now(),
             dropped: 0,
@@ -121,8 +139,24 @@ impl Outbox {
         })
     }
 
-    fn matching(&self) -> Result<bool, PublishError> {
-        Ok(self.publisher.matching_status().wait().map_err(zerr)?.matching())
+    /// Whether a subscriber matches: the listener's view, checked against
+    /// the publisher's own status at most once a second while it says no.
+    fn matching(&mut self) -> Result<bool, PublishError> {
+        if self.matching.load(Ordering::Relaxed) {
+            return Ok(true);
+        }
+        if self.last_asked.elapsed() >= Duration::from_secs(1) {
+            self.last_asked = Instant::now();
+            let now = self
+                .publisher
+                .matching_status()
+                .wait()
+                .map_err(zerr)?
+                .matching();
+            self.matching.fetch_or(now, Ordering::Relaxed);
+            return Ok(now);
+        }
+        Ok(false)
     }
 
     pub fn backlog(&self) -> usize {

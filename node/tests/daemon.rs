@@ -1,6 +1,8 @@
 //! The `deckwatch-node` daemon as a real process: replay into Zenoh,
 //! shutdown on SIGTERM, `check-config` on broken configs; and `record`.
 
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use std::path::{Path, PathBuf};
@@ -48,13 +50,19 @@ fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
         if let Some(s) = child.0.try_wait().unwrap() {
             return s;
         }
-        assert!(start.elapsed() < limit, "the node did not exit within {limit:?}");
+        assert!(
+            start.elapsed() < limit,
+            "the node did not exit within {limit:?}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
 }
 
 /// Subscribes to `key` and collects decoded messages in arrival order.
-fn collect(session: &zenoh::Session, key: &str) -> (zenoh::pubsub::Subscriber<()>, mpsc::Receiver<Vec<u8>>) {
+fn collect(
+    session: &zenoh::Session,
+    key: &str,
+) -> (zenoh::pubsub::Subscriber<()>, mpsc::Receiver<Vec<u8>>) {
     let (tx, rx) = mpsc::channel();
     let sub = session
         .declare_subscriber(key.to_string())
@@ -165,7 +173,10 @@ fn replay_publishes_every_frame_in_order_with_the_library_pipelines_tire_points(
         tires += b.vehicles.iter().map(|v| v.tires.len()).sum::<usize>();
         assert_eq!(untimed(a), untimed(b));
     }
-    assert!(tires > 50, "only {tires} tire points: the comparison would be empty");
+    assert!(
+        tires > 50,
+        "only {tires} tire points: the comparison would be empty"
+    );
     eprintln!(
         "{} frames, {tires} tire points equal to the library's; {} static frames",
         rec.index.len(),
@@ -196,31 +207,60 @@ fn sigterm_drains_flushes_and_exits_0() {
             .unwrap(),
     );
     // Wait for the first messages, then stop it mid-stream.
-    let first = rx.recv_timeout(Duration::from_secs(120)).expect("a first message");
+    let first = rx
+        .recv_timeout(Duration::from_secs(120))
+        .expect("a first message");
     let mut got = vec![TiresMessage::decode(&key, &first).unwrap()];
     std::thread::sleep(Duration::from_millis(1000));
     let pid = child.0.id().to_string();
-    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
     let t = Instant::now();
     let status = wait_exit(&mut child, Duration::from_secs(30));
     assert!(status.success(), "exit status after SIGTERM: {status}");
-    assert!(t.elapsed() < Duration::from_secs(10), "stop took {:?}", t.elapsed());
+    assert!(
+        t.elapsed() < Duration::from_secs(10),
+        "stop took {:?}",
+        t.elapsed()
+    );
     std::thread::sleep(Duration::from_millis(300));
-    got.extend(rx.try_iter().map(|b| TiresMessage::decode(&key, &b).unwrap()));
+    got.extend(
+        rx.try_iter()
+            .map(|b| TiresMessage::decode(&key, &b).unwrap()),
+    );
     let frames: Vec<u64> = got.iter().map(|m| m.frame).collect();
-    assert!(frames.len() > 5 && frames.len() < 176, "{} frames", frames.len());
-    assert_eq!(frames, (0..frames.len() as u64).collect::<Vec<_>>(), "gapless from 0");
+    assert!(
+        frames.len() > 5 && frames.len() < 176,
+        "{} frames",
+        frames.len()
+    );
+    assert_eq!(
+        frames,
+        (0..frames.len() as u64).collect::<Vec<_>>(),
+        "gapless from 0"
+    );
 }
 
 /// One broken config: what to change, and what the error must name.
-fn broken(dir: &Path, name: &str, edit: &dyn Fn(&str) -> String, camera: Option<String>) -> PathBuf {
+fn broken(
+    dir: &Path,
+    name: &str,
+    edit: &dyn Fn(&str) -> String,
+    camera: Option<String>,
+) -> PathBuf {
     let d = dir.join(name);
     std::fs::create_dir_all(&d).unwrap();
     let base = common::node_config(&d, "b1", "cam04", 7447, "");
     let mut text = std::fs::read_to_string(&base).unwrap();
     if let Some(cam) = camera {
         std::fs::write(d.join("camera.toml"), cam).unwrap();
-        text = text.replace("camera = \"cam04\"\n", "camera = \"cam04\"\ncamera_config = \"camera.toml\"\n");
+        text = text.replace(
+            "camera = \"cam04\"\n",
+            "camera = \"cam04\"\ncamera_config = \"camera.toml\"\n",
+        );
     }
     std::fs::write(&base, edit(&text)).unwrap();
     base
@@ -231,11 +271,17 @@ fn check_config_names_what_is_wrong_and_exits_2() {
     let dir = tempfile::tempdir().unwrap();
     let stream = t07_cam4();
     let cam_text = std::fs::read_to_string(stream.join("camera.toml")).unwrap();
-    let cam_text = cam_text.replace("bridge = \"", "bridge = \"b1\" #").replace("camera = \"", "camera = \"cam04\" #");
+    let cam_text = cam_text
+        .replace("bridge = \"", "bridge = \"b1\" #")
+        .replace("camera = \"", "camera = \"cam04\" #");
     let landmarks_at = cam_text.find("[[landmark]]").unwrap();
     let no_landmarks = cam_text[..landmarks_at].to_string();
     let three: String = {
-        let blocks: Vec<&str> = cam_text[landmarks_at..].split("[[landmark]]").skip(1).take(3).collect();
+        let blocks: Vec<&str> = cam_text[landmarks_at..]
+            .split("[[landmark]]")
+            .skip(1)
+            .take(3)
+            .collect();
         let mut s = no_landmarks.clone();
         for b in blocks {
             s.push_str("[[landmark]]");
@@ -245,41 +291,78 @@ fn check_config_names_what_is_wrong_and_exits_2() {
     };
     let same = |t: &str| t.to_string();
     let cases: Vec<(&str, PathBuf, &str)> = vec![
-        ("missing landmarks", broken(dir.path(), "a", &same, Some(no_landmarks)), "0 landmarks"),
-        ("3 landmarks", broken(dir.path(), "b", &same, Some(three)), "3 landmarks"),
+        (
+            "missing landmarks",
+            broken(dir.path(), "a", &same, Some(no_landmarks)),
+            "0 landmarks",
+        ),
+        (
+            "3 landmarks",
+            broken(dir.path(), "b", &same, Some(three)),
+            "3 landmarks",
+        ),
         (
             "NaN",
-            broken(dir.path(), "c", &|t| format!("{t}\n[detect]\nvehicle_confidence = nan\n"), None),
+            broken(
+                dir.path(),
+                "c",
+                &|t| format!("{t}\n[detect]\nvehicle_confidence = nan\n"),
+                None,
+            ),
             "detect.vehicle_confidence",
         ),
         (
             "unknown key",
-            broken(dir.path(), "d", &|t| t.replace("[log]\n", "[log]\nverbosity = 3\n"), None),
+            broken(
+                dir.path(),
+                "d",
+                &|t| t.replace("[log]\n", "[log]\nverbosity = 3\n"),
+                None,
+            ),
             "verbosity",
         ),
         (
             "missing model",
-            broken(dir.path(), "e", &|t| t.replace("tire-seg.onnx", "tire-seg-v9.onnx"), None),
+            broken(
+                dir.path(),
+                "e",
+                &|t| t.replace("tire-seg.onnx", "tire-seg-v9.onnx"),
+                None,
+            ),
             "models.tire",
         ),
         (
             "missing ORT library",
-            broken(dir.path(), "f", &|t| t.replace("libonnxruntime.so", "libonnxruntime-gone.so"), None),
+            broken(
+                dir.path(),
+                "f",
+                &|t| t.replace("libonnxruntime.so", "libonnxruntime-gone.so"),
+                None,
+            ),
             "models.onnxruntime",
         ),
         (
             "not an ORT library",
-            broken(dir.path(), "g", &|t| {
-                let fake = dir.path().join("g/libfake.so");
-                std::fs::write(&fake, b"not a library").unwrap();
-                let ort = common::ort_library().display().to_string();
-                t.replace(&ort, &fake.display().to_string())
-            }, None),
+            broken(
+                dir.path(),
+                "g",
+                &|t| {
+                    let fake = dir.path().join("g/libfake.so");
+                    std::fs::write(&fake, b"not a library").unwrap();
+                    let ort = common::ort_library().display().to_string();
+                    t.replace(&ort, &fake.display().to_string())
+                },
+                None,
+            ),
             "libfake.so",
         ),
     ];
     for (what, path, must_name) in &cases {
-        let out = Command::new(NODE).arg("check-config").arg(path).output().unwrap();
+        let out = Command::new(NODE)
+            .arg("check-config")
+            .arg(path)
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{what}: {err}");
         let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -290,8 +373,16 @@ fn check_config_names_what_is_wrong_and_exits_2() {
     }
     // The unbroken config prints itself resolved and exits 0.
     let good = broken(dir.path(), "ok", &same, None);
-    let out = Command::new(NODE).arg("check-config").arg(&good).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(NODE)
+        .arg("check-config")
+        .arg(&good)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let printed = String::from_utf8(out.stdout).unwrap();
     assert!(printed.contains("max_cosine_distance = 0.3"), "{printed}");
 }
@@ -318,7 +409,10 @@ fn record_writes_a_stream_that_replays_with_its_times() {
     assert_eq!(rec.index.len(), src.index.len());
     // A replayed frame already has its GPS time: recording keeps it.
     for (a, b) in rec.index.iter().zip(&src.index) {
-        assert_eq!((a.frame, a.capture_ns, a.gps_ns, a.sync), (b.frame, b.capture_ns, b.gps_ns, b.sync));
+        assert_eq!(
+            (a.frame, a.capture_ns, a.gps_ns, a.sync),
+            (b.frame, b.capture_ns, b.gps_ns, b.sync)
+        );
     }
     let (mut again, _) = Replay::open(out.path(), None).unwrap();
     let mut frames = 0;
@@ -368,14 +462,22 @@ fn an_rpicam_vid_recording_replays_with_the_nodes_camera_config() {
     for f in ["video.h264", "video.pts"] {
         std::fs::copy(t07_cam4().join(f), dir.path().join(f)).unwrap();
     }
-    assert!(Replay::open(dir.path(), None).is_err(), "no camera config: an error");
+    assert!(
+        Replay::open(dir.path(), None).is_err(),
+        "no camera config: an error"
+    );
     let (mut r, _) = Replay::open(dir.path(), Some(&src.camera)).unwrap();
     let mut n = 0u64;
     let t0 = src.index[0].capture_ns;
     while let Some(f) = r.next_frame().unwrap() {
         // Capture times from the timestamp file (ms, 3 decimals), relative to the first frame.
         let want = src.index[f.frame as usize].capture_ns - t0;
-        assert!((f.capture_ns - want).abs() <= 500, "frame {}: {} vs {want}", f.frame, f.capture_ns);
+        assert!(
+            (f.capture_ns - want).abs() <= 500,
+            "frame {}: {} vs {want}",
+            f.frame,
+            f.capture_ns
+        );
         assert!(f.gps.is_none(), "no GPS time in an rpicam-vid recording");
         n += 1;
     }

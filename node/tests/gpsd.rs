@@ -2,6 +2,8 @@
 //! gpsd-clients) for TPV, and gpsd's JSON PPS/TOFF reports served on
 //! loopback for the precise path, holdover and recovery.
 
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use std::io::{BufRead, BufReader, Write};
@@ -106,25 +108,48 @@ impl Truth {
 fn serve(stream: TcpStream, truth: &Truth, n: usize, seed: &mut u64) {
     let mut w = stream.try_clone().unwrap();
     let mut r = BufReader::new(stream);
-    writeln!(w, r#"{{"class":"VERSION","release":"3.22","rev":"3.22","proto_major":3,"proto_minor":14}}"#).unwrap();
+    writeln!(
+        w,
+        r#"{{"class":"VERSION","release":"3.22","rev":"3.22","proto_major":3,"proto_minor":14}}"#
+    )
+    .unwrap();
     let mut watch = String::new();
     r.read_line(&mut watch).unwrap();
     assert!(watch.contains("\"pps\":true"), "{watch}");
-    writeln!(w, r#"{{"class":"WATCH","enable":true,"json":true,"pps":true}}"#).unwrap();
+    writeln!(
+        w,
+        r#"{{"class":"WATCH","enable":true,"json":true,"pps":true}}"#
+    )
+    .unwrap();
     for _ in 0..n {
         // Uniform jitter of ±300 ns (a seeded LCG).
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         let jitter = ((*seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 600.0;
         let clock = now_ns();
         let real = clock + (truth.offset(clock) + jitter).round() as i64;
-        let (rs, rn) = (real.div_euclid(1_000_000_000), real.rem_euclid(1_000_000_000));
-        let (cs, cn) = (clock.div_euclid(1_000_000_000), clock.rem_euclid(1_000_000_000));
+        let (rs, rn) = (
+            real.div_euclid(1_000_000_000),
+            real.rem_euclid(1_000_000_000),
+        );
+        let (cs, cn) = (
+            clock.div_euclid(1_000_000_000),
+            clock.rem_euclid(1_000_000_000),
+        );
         writeln!(w, r#"{{"class":"PPS","device":"/dev/pps0","real_sec":{rs},"real_nsec":{rn},"clock_sec":{cs},"clock_nsec":{cn},"precision":-20,"shm":"NTP2","qErr":-12}}"#).unwrap();
         // TOFF: the serial sentence of that second arrived 80 ms later.
         let late = clock + 80_000_000;
-        let (ls, ln) = (late.div_euclid(1_000_000_000), late.rem_euclid(1_000_000_000));
+        let (ls, ln) = (
+            late.div_euclid(1_000_000_000),
+            late.rem_euclid(1_000_000_000),
+        );
         writeln!(w, r#"{{"class":"TOFF","device":"/dev/ttyS0","real_sec":{rs}, "real_nsec":{rn},"clock_sec":{ls},"clock_nsec":{ln},"precision":-1}}"#).unwrap();
-        writeln!(w, r#"{{"class":"SKY","device":"/dev/ttyS0","nSat":12,"uSat":9}}"#).unwrap();
+        writeln!(
+            w,
+            r#"{{"class":"SKY","device":"/dev/ttyS0","nSat":12,"uSat":9}}"#
+        )
+        .unwrap();
         w.flush().unwrap();
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -171,7 +196,10 @@ fn pps_locks_below_a_microsecond_then_holds_over_and_recovers() {
         assert_eq!(m.state(now), SyncState::Locked);
         let e = err_ns(&m);
         let s = m.stamp(now, now);
-        eprintln!("locked: offset error {e:.0} ns, stamped sigma {} ns, {:?}", s.sigma_ns, m.counts);
+        eprintln!(
+            "locked: offset error {e:.0} ns, stamped sigma {} ns, {:?}",
+            s.sigma_ns, m.counts
+        );
         assert!(e.abs() < 1_000.0, "offset error {e} ns");
         assert!(s.sigma_ns < 1_000, "{s:?}");
     }
@@ -182,7 +210,10 @@ fn pps_locks_below_a_microsecond_then_holds_over_and_recovers() {
         let now = now_ns();
         let e = err_ns(&m);
         let s = m.stamp(now, now);
-        eprintln!("holdover: offset error {e:.0} ns, stamped sigma {} ns", s.sigma_ns);
+        eprintln!(
+            "holdover: offset error {e:.0} ns, stamped sigma {} ns",
+            s.sigma_ns
+        );
         // Extrapolated on the fitted drift: still close.
         assert!(e.abs() < 5_000.0, "holdover offset error {e} ns");
     }

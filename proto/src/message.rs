@@ -334,10 +334,8 @@ mod tests {
         s.timings_ms.vehicle_model = 17.25;
         let bytes = s.encode();
         assert_eq!(StatusMessage::decode("k", &bytes).unwrap(), s);
-        assert!(matches!(
-            TiresMessage::decode("k", &bytes),
-            Err(ProtoError::Version { .. })
-        ));
+        let e = TiresMessage::decode("k", &bytes).unwrap_err();
+        assert!(e.to_string().contains("deckwatch-status"), "{e}");
     }
 
     #[test]

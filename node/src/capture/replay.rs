@@ -59,13 +59,21 @@ impl AnnexB {
     fn first(&self) -> Option<usize> {
         let b = &self.buf;
         let i = (self.head..b.len()).find(|&i| start_code_at(b, i))?;
-        Some(if i > self.head && b[i - 1] == 0 { i - 1 } else { i })
+        Some(if i > self.head && b[i - 1] == 0 {
+            i - 1
+        } else {
+            i
+        })
     }
 
     /// The next complete NAL unit (one followed by another start code).
     pub fn next_unit(&mut self) -> Option<Vec<u8>> {
         let first = self.first()?;
-        let body = if start_code_at(&self.buf, first) { first + 3 } else { first + 4 };
+        let body = if start_code_at(&self.buf, first) {
+            first + 3
+        } else {
+            first + 4
+        };
         let from = self.scan.max(body);
         match (from..self.buf.len()).find(|&i| start_code_at(&self.buf, i)) {
             Some(n) => {
@@ -288,7 +296,10 @@ impl Capture for Replay {
                 return Ok(None);
             }
             let mut chunk = vec![0u8; CHUNK];
-            let n = self.file.read(&mut chunk).map_err(|e| self.err(e.to_string()))?;
+            let n = self
+                .file
+                .read(&mut chunk)
+                .map_err(|e| self.err(e.to_string()))?;
             if n == 0 {
                 self.eof = true;
             } else {

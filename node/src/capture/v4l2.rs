@@ -169,6 +169,10 @@ mod tests {
         let mut rgb = [0u8; 12];
         yuyv_to_rgb(&yuyv, 4, 1, &mut rgb);
         assert_eq!(&rgb[..6], &[0, 0, 0, 255, 255, 255]);
-        assert!(rgb[6] > 240 && rgb[7] < 10 && rgb[8] < 10, "{:?}", &rgb[6..9]);
+        assert!(
+            rgb[6] > 240 && rgb[7] < 10 && rgb[8] < 10,
+            "{:?}",
+            &rgb[6..9]
+        );
     }
 }

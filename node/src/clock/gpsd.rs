@@ -82,7 +82,8 @@ pub fn parse_line(line: &str, received_ns: i64) -> Result<Option<ClockSample>, S
             .then(|| s.checked_mul(1_000_000_000)?.checked_add(n))
             .flatten()
     };
-    let (Some(gps_ns), Some(local_ns)) = (ns(r.real_sec, r.real_nsec), ns(r.clock_sec, r.clock_nsec))
+    let (Some(gps_ns), Some(local_ns)) =
+        (ns(r.real_sec, r.real_nsec), ns(r.clock_sec, r.clock_nsec))
     else {
         return Err(format!("{}: time out of range", class.class));
     };
@@ -284,7 +285,12 @@ mod tests {
             parse_iso8601("2024-02-29T23:59:59.123456789Z"),
             Some(1_709_251_199_123_456_789)
         );
-        for bad in ["2005-06-08T10:34:48", "2005-13-08T10:34:48Z", "x", "2005-06-08T10:34:48.1e3Z"] {
+        for bad in [
+            "2005-06-08T10:34:48",
+            "2005-13-08T10:34:48Z",
+            "x",
+            "2005-06-08T10:34:48.1e3Z",
+        ] {
             assert_eq!(parse_iso8601(bad), None, "{bad}");
         }
     }
@@ -304,7 +310,8 @@ mod tests {
         let tpv = r#"{"class":"TPV","device":"/dev/ttyS0","mode":3,"time":"2005-06-08T10:34:48.283Z","lat":46.5,"lon":7.4}"#;
         let s = parse_line(tpv, 42).expect("ok").expect("sample");
         assert_eq!((s.kind, s.local_ns), (SampleKind::Tpv, 42));
-        let version = r#"{"class":"VERSION","release":"3.22","rev":"3.22","proto_major":3,"proto_minor":14}"#;
+        let version =
+            r#"{"class":"VERSION","release":"3.22","rev":"3.22","proto_major":3,"proto_minor":14}"#;
         assert_eq!(parse_line(version, 0), Ok(None));
         let no_fix = r#"{"class":"TPV","device":"/dev/ttyS0","mode":1}"#;
         assert_eq!(parse_line(no_fix, 0), Ok(None));

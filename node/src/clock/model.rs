@@ -184,7 +184,8 @@ impl ClockModel {
         }
         self.last_pps = Some(local);
         if let Some(fit) = self.fit.filter(|f| f.inliers >= self.params.lock_after) {
-            if (rel - fit.offset(local)).abs() > self.params.outlier_ns.max(4.0 * fit.sigma(local)) {
+            if (rel - fit.offset(local)).abs() > self.params.outlier_ns.max(4.0 * fit.sigma(local))
+            {
                 self.counts.outliers += 1;
                 self.disagreeing.push_back((local, rel));
                 if self.disagreeing.len() >= self.params.lock_after {
@@ -262,7 +263,10 @@ impl ClockModel {
             (SyncState::Locked, Some(f)) => (f.offset(local_ns), f.sigma(local_ns)),
             (SyncState::Holdover, Some(f)) => {
                 let age = (local_ns - self.last_pps.unwrap_or(local_ns)).max(0) as f64;
-                (f.offset(local_ns), f.sigma(local_ns) + HOLDOVER_WANDER * age)
+                (
+                    f.offset(local_ns),
+                    f.sigma(local_ns) + HOLDOVER_WANDER * age,
+                )
             }
             _ => match self.coarse_offset(now) {
                 Some(o) => (o, COARSE_SIGMA_NS),

@@ -200,6 +200,7 @@ pub fn zenoh_listener(port: u16) -> zenoh::Session {
     c.insert_json5("mode", "\"peer\"").unwrap();
     c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
         .unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
     zenoh::open(c).wait().unwrap()
 }
