@@ -49,7 +49,9 @@ fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
             })
             .unwrap();
         assert_eq!(msg.frame, k);
-        timings.push(msg.timings_ms);
+        if !msg.static_deck {
+            timings.push(msg.timings_ms);
+        }
         for v in &msg.vehicles {
             track_ids.insert(v.track);
         }
@@ -98,7 +100,7 @@ fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
         honest.1
     );
     eprintln!(
-        "median ms: mapping {:.2}, preprocess {:.2}, vehicle model {:.2}, nms {:.2}, tracking {:.2}, tire model {:.2}, masks {:.2}, contact {:.2}, world {:.2}",
+        "median ms of frames the models ran on: mapping {:.2}, preprocess {:.2}, vehicle model {:.2}, nms {:.2}, tracking {:.2}, tire model {:.2}, masks {:.2}, contact {:.2}, world {:.2}",
         med(|t| t.mapping),
         med(|t| t.preprocess),
         med(|t| t.vehicle_model),
