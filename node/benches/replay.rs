@@ -93,6 +93,7 @@ fn main() {
     for (label, extra) in [
         ("motion gate on ", ""),
         ("motion gate off", "\n[motion]\nenabled = false\n"),
+        ("gate on, 16 landmarks", "\n[mapping]\nmax_landmarks = 16\n"),
     ] {
         let cfg_dir = tempfile::tempdir().unwrap();
         let port = common::free_port();

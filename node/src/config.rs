@@ -10,6 +10,7 @@
 //! |---|---|
 //! | `[node]` | bridge and camera ids, the camera config file (intrinsics, distortion, landmarks; `proto`'s format) |
 //! | `[models]` | the two ONNX models, the ONNX Runtime library, intra-op threads |
+//! | `[mapping]` | how many landmarks to track |
 //! | `[detect]`, `[track]`, `[tires]` | perception thresholds under the names the field uses |
 //! | `[motion]` | skipping inference while nothing moves on the deck |
 //! | `[capture]` | the live camera back-end (`v4l2`, `libcamera`) |
@@ -166,6 +167,24 @@ impl Default for TiresSection {
             crop_margin: d.crop_margin,
             contact_sigma_px: d.contact_sigma_px,
             tire_gate: d.tire_gate,
+        }
+    }
+}
+
+/// `[mapping]`: phase 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MappingSection {
+    /// Track at most this many landmarks, well spread over the image
+    /// (0: all of the camera config's). Fewer cost less per frame; the
+    /// mapping's covariance reflects what is left.
+    pub max_landmarks: usize,
+}
+
+impl Default for MappingSection {
+    fn default() -> Self {
+        Self {
+            max_landmarks: MapperParams::default().max_landmarks,
         }
     }
 }
@@ -382,6 +401,8 @@ pub struct NodeConfig {
     pub node: NodeSection,
     pub models: ModelsSection,
     #[serde(default)]
+    pub mapping: MappingSection,
+    #[serde(default)]
     pub detect: DetectSection,
     #[serde(default)]
     pub track: TrackSection,
@@ -556,6 +577,15 @@ impl NodeConfig {
                 format!("{} is not positive", ti.tire_gate),
             );
         }
+        if self.mapping.max_landmarks != 0 && self.mapping.max_landmarks < 4 {
+            return bad(
+                "mapping.max_landmarks",
+                format!(
+                    "{} landmarks cannot fix a homography (0 = all, or at least 4)",
+                    self.mapping.max_landmarks
+                ),
+            );
+        }
         let m = &self.motion;
         if !(m.min_changed.is_finite() && (0.0..=1.0).contains(&m.min_changed)) {
             return bad(
@@ -720,7 +750,10 @@ impl NodeConfig {
         }
         let t = &self.track;
         Ok(PipelineParams {
-            mapper: MapperParams::default(),
+            mapper: MapperParams {
+                max_landmarks: self.mapping.max_landmarks,
+                ..MapperParams::default()
+            },
             vehicles: DecodeParams {
                 confidence: d.vehicle_confidence,
                 iou: d.vehicle_iou,

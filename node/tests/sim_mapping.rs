@@ -71,10 +71,20 @@ fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
 
 /// The first `frames` frames of `scenario` on camera `cam`.
 fn run_frames(scenario: &str, cam: u32, sway: f64, frames: u64) -> Scores {
+    run_with(scenario, cam, sway, frames, MapperParams::default())
+}
+
+fn run_with(scenario: &str, cam: u32, sway: f64, frames: u64, params: MapperParams) -> Scores {
     let mut stream = DecodedStream::new(scenario, cam, sway);
     let rig = stream.rig.clone();
     let motions = stream.motions.clone();
-    let cfg = rig.camera_config();
+    let mut cfg = rig.camera_config();
+    // Score the landmarks the mapper tracks (its indices refer to them).
+    cfg.landmarks =
+        deckwatch_node::deck::mapping::spread_subset(&cfg.landmarks, params.max_landmarks)
+            .into_iter()
+            .map(|i| cfg.landmarks[i].clone())
+            .collect();
     let mut gray = Vec::new();
     let mut mapper: Option<DeckMapper> = None;
     let mut scores = Scores::default();
@@ -85,8 +95,7 @@ fn run_frames(scenario: &str, cam: u32, sway: f64, frames: u64) -> Scores {
         let rgb = &stream.rgb;
         rgb_to_gray(rgb, &mut gray);
         let g = Gray::new(1280, 720, &gray).unwrap();
-        let m = mapper
-            .get_or_insert_with(|| DeckMapper::new(&cfg, g, MapperParams::default()).unwrap());
+        let m = mapper.get_or_insert_with(|| DeckMapper::new(&cfg, g, params).unwrap());
         let mapping = m.process(g);
         let unusable = m.unusable_landmarks();
         if mapping.quality != Quality::Good {
@@ -389,7 +398,7 @@ fn a_truck_covering_landmarks_is_flagged_and_the_mapping_holds() {
 }
 
 #[test]
-#[ignore = "diagnostic: CAM=4 SWAY=0.35 DEBUG_FRAMES=1 prints per-frame fit quality"]
+#[ignore = "diagnostic: CAM=4 SWAY=0.35 MAX_LANDMARKS=16 DEBUG_FRAMES=1 prints per-frame fit quality"]
 fn debug_one_camera() {
     let cam: u32 = std::env::var("CAM")
         .ok()
@@ -399,10 +408,18 @@ fn debug_one_camera() {
         .ok()
         .and_then(|c| c.parse().ok())
         .unwrap_or(0.0);
-    let s = run("t07", cam, sway);
+    let max_landmarks: usize = std::env::var("MAX_LANDMARKS")
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let params = MapperParams {
+        max_landmarks,
+        ..MapperParams::default()
+    };
+    let s = run_with("t07", cam, sway, u64::MAX, params);
     let near = s.near_errors();
     eprintln!(
-        "cam{cam:02}: {} near, p95 {:.2} cm, max {:.2} cm",
+        "cam{cam:02} (max_landmarks {max_landmarks}): {} near, p95 {:.2} cm, max {:.2} cm",
         near.len(),
         percentile(near.clone(), 0.95) * 100.0,
         percentile(near, 1.0) * 100.0
