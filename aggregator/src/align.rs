@@ -1,0 +1,361 @@
+//! Event-time alignment of the cameras' message streams.
+//!
+//! Every node publishes one `tires` message per processed frame, also when
+//! it saw nothing, so each camera has a **watermark**: the GPS time up to
+//! which it has reported. The aligner releases time `t` once every live
+//! camera's watermark, less an allowance for out-of-order delivery
+//! (`lateness_ns`), has passed it — or a camera has been silent (in
+//! arrival time) for `down_after_ns`, when it is marked down and stops
+//! holding the others back. Released messages come out sorted by (GPS
+//! time, camera, frame), so the same messages give the same output
+//! whatever pace, order or interleaving they arrived in, as long as none
+//! comes later than the allowance. A message older than what was already
+//! released is *late*: refused, counted, and never reordered into the past.
+//!
+//! Pure: arrival times are passed in, nothing reads a clock.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use deckwatch_proto::message::TiresMessage;
+
+/// Settings of the aligner.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlignParams {
+    /// Cameras to wait for from the start (others join when they first
+    /// report). A listed camera that never reports is marked down after
+    /// `down_after_ns`.
+    pub expected: Vec<String>,
+    /// How far behind its own newest message a camera's messages may still
+    /// arrive (GPS ns).
+    pub lateness_ns: i64,
+    /// A camera silent this long (arrival ns) no longer holds time back.
+    pub down_after_ns: i64,
+}
+
+impl Default for AlignParams {
+    fn default() -> Self {
+        Self {
+            expected: Vec::new(),
+            lateness_ns: 100_000_000,
+            down_after_ns: 5_000_000_000,
+        }
+    }
+}
+
+/// What the aligner says.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A message, in event-time order.
+    Message(Box<TiresMessage>),
+    /// A camera stopped holding time back (silent for `down_after_ns`).
+    CameraDown { camera: String },
+    /// A down camera reported again.
+    CameraUp { camera: String },
+}
+
+/// Why a message was refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Late {
+    pub camera: String,
+    pub frame: u64,
+    pub gps_ns: i64,
+    /// What had been released already.
+    pub released_ns: i64,
+}
+
+#[derive(Debug, Default)]
+struct Camera {
+    queue: BTreeMap<(i64, u64), TiresMessage>,
+    newest: Option<i64>,
+    last_arrival: Option<i64>,
+    down: bool,
+}
+
+/// The aligner. See the module docs.
+#[derive(Debug)]
+pub struct Aligner {
+    params: AlignParams,
+    cameras: BTreeMap<String, Camera>,
+    /// Everything at or before this GPS time has been released.
+    released: Option<i64>,
+    start: Option<i64>,
+    pub late: u64,
+}
+
+impl Aligner {
+    pub fn new(params: AlignParams) -> Self {
+        let cameras = params
+            .expected
+            .iter()
+            .map(|c| (c.clone(), Camera::default()))
+            .collect();
+        Self {
+            params,
+            cameras,
+            released: None,
+            start: None,
+            late: 0,
+        }
+    }
+
+    /// The cameras known, with whether each is down.
+    pub fn cameras(&self) -> Vec<(String, bool)> {
+        self.cameras
+            .iter()
+            .map(|(k, c)| (k.clone(), c.down))
+            .collect()
+    }
+
+    /// Takes a message that arrived at `arrival_ns`.
+    pub fn push(&mut self, msg: TiresMessage, arrival_ns: i64) -> Result<Vec<Event>, Late> {
+        self.start.get_or_insert(arrival_ns);
+        if let Some(r) = self.released {
+            if msg.gps_ns <= r {
+                self.late += 1;
+                return Err(Late {
+                    camera: msg.camera.clone(),
+                    frame: msg.frame,
+                    gps_ns: msg.gps_ns,
+                    released_ns: r,
+                });
+            }
+        }
+        let cam = self.cameras.entry(msg.camera.clone()).or_default();
+        let mut events = Vec::new();
+        if cam.down {
+            cam.down = false;
+            events.push(Event::CameraUp {
+                camera: msg.camera.clone(),
+            });
+        }
+        cam.last_arrival = Some(arrival_ns);
+        cam.newest = Some(cam.newest.map_or(msg.gps_ns, |n| n.max(msg.gps_ns)));
+        cam.queue.insert((msg.gps_ns, msg.frame), msg);
+        Ok(events)
+    }
+
+    /// Marks silent cameras down and releases what every live camera has
+    /// passed. Call after pushes and on a timer.
+    pub fn poll(&mut self, arrival_ns: i64) -> Vec<Event> {
+        let mut events = Vec::new();
+        let start = self.start.unwrap_or(arrival_ns);
+        for (name, cam) in &mut self.cameras {
+            let silent_since = cam.last_arrival.unwrap_or(start);
+            if !cam.down && arrival_ns - silent_since > self.params.down_after_ns {
+                cam.down = true;
+                events.push(Event::CameraDown {
+                    camera: name.clone(),
+                });
+            }
+        }
+        let live: Vec<&Camera> = self.cameras.values().filter(|c| !c.down).collect();
+        let target = if live.is_empty() {
+            // Nobody holds time back: release everything queued.
+            self.cameras
+                .values()
+                .filter_map(|c| c.queue.keys().next_back().map(|k| k.0))
+                .max()
+        } else if live.iter().any(|c| c.newest.is_none()) {
+            None
+        } else {
+            live.iter()
+                .filter_map(|c| c.newest)
+                .min()
+                .map(|n| n - self.params.lateness_ns)
+        };
+        if let Some(t) = target {
+            if self.released.is_none_or(|r| t > r) {
+                self.release_until(t, &mut events);
+            }
+        }
+        events
+    }
+
+    /// Releases everything queued (at shutdown).
+    pub fn finish(&mut self) -> Vec<Event> {
+        let mut events = Vec::new();
+        if let Some(t) = self
+            .cameras
+            .values()
+            .filter_map(|c| c.queue.keys().next_back().map(|k| k.0))
+            .max()
+        {
+            self.release_until(t, &mut events);
+        }
+        events
+    }
+
+    fn release_until(&mut self, t: i64, events: &mut Vec<Event>) {
+        let mut out: BTreeSet<(i64, String, u64)> = BTreeSet::new();
+        for (name, cam) in &self.cameras {
+            for &(g, f) in cam.queue.keys() {
+                if g > t {
+                    break;
+                }
+                out.insert((g, name.clone(), f));
+            }
+        }
+        for (g, name, f) in out {
+            if let Some(m) = self
+                .cameras
+                .get_mut(&name)
+                .and_then(|c| c.queue.remove(&(g, f)))
+            {
+                events.push(Event::Message(Box::new(m)));
+            }
+        }
+        self.released = Some(self.released.map_or(t, |r| r.max(t)));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use deckwatch_proto::message::{MappingInfo, MappingState};
+
+    const MS: i64 = 1_000_000;
+
+    fn msg(camera: &str, frame: u64) -> TiresMessage {
+        let mut m = TiresMessage::new(
+            "b",
+            camera,
+            frame,
+            MappingInfo {
+                state: MappingState::Good,
+                landmarks: 8,
+                rms_px: Some(0.1),
+                held_frames: 0,
+            },
+        );
+        // Cameras are not frame-synchronous: camera "b" is 11 ms later.
+        let skew = if camera == "b" { 11 * MS } else { 0 };
+        m.gps_ns = 1_000_000 * MS + frame as i64 * 33 * MS + skew;
+        m
+    }
+
+    fn released(events: &[Event]) -> Vec<(String, u64)> {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Message(m) => Some((m.camera.clone(), m.frame)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn params() -> AlignParams {
+        AlignParams {
+            expected: vec!["a".into(), "b".into()],
+            lateness_ns: 0,
+            down_after_ns: 1_000 * MS,
+        }
+    }
+
+    /// Feeds the messages in the given arrival order, polling after each;
+    /// returns the release order.
+    fn run(order: &[(&str, u64)]) -> Vec<(String, u64)> {
+        let mut a = Aligner::new(params());
+        let mut out = Vec::new();
+        for (i, (c, f)) in order.iter().enumerate() {
+            let t = i as i64 * MS;
+            a.push(msg(c, *f), t).expect("not late");
+            out.extend(released(&a.poll(t)));
+        }
+        out.extend(released(&a.finish()));
+        out
+    }
+
+    #[test]
+    fn the_release_order_does_not_depend_on_the_arrival_order() {
+        let even: Vec<(&str, u64)> = (0..6).flat_map(|f| [("a", f), ("b", f)]).collect();
+        // Camera b far behind camera a, then catching up.
+        let lagging: Vec<(&str, u64)> = (0..6)
+            .map(|f| ("a", f))
+            .chain((0..6).map(|f| ("b", f)))
+            .collect();
+        let reversed: Vec<(&str, u64)> = (0..6)
+            .map(|f| ("b", f))
+            .chain((0..6).map(|f| ("a", f)))
+            .collect();
+        let expected: Vec<(String, u64)> = (0..6)
+            .flat_map(|f| [("a".to_string(), f), ("b".to_string(), f)])
+            .collect();
+        assert_eq!(run(&even), expected);
+        assert_eq!(run(&lagging), expected);
+        assert_eq!(run(&reversed), expected);
+    }
+
+    #[test]
+    fn nothing_is_released_until_every_expected_camera_reported() {
+        let mut a = Aligner::new(params());
+        a.push(msg("a", 0), 0).expect("accepted");
+        a.push(msg("a", 1), MS).expect("accepted");
+        assert!(released(&a.poll(2 * MS)).is_empty());
+        a.push(msg("b", 0), 3 * MS).expect("accepted");
+        // b has reported up to its frame 0 (11 ms after a's): a's frame 1
+        // (33 ms) waits for b.
+        assert_eq!(
+            released(&a.poll(3 * MS)),
+            vec![("a".into(), 0), ("b".into(), 0)]
+        );
+        a.push(msg("b", 1), 4 * MS).expect("accepted");
+        assert_eq!(released(&a.poll(4 * MS)), vec![("a".into(), 1)]);
+    }
+
+    #[test]
+    fn a_silent_camera_is_marked_down_then_late_messages_are_refused_and_counted() {
+        let mut a = Aligner::new(params());
+        a.push(msg("a", 0), 0).expect("accepted");
+        a.push(msg("b", 0), 0).expect("accepted");
+        a.push(msg("a", 1), 10 * MS).expect("accepted");
+        assert_eq!(
+            released(&a.poll(10 * MS)),
+            vec![("a".into(), 0), ("b".into(), 0)]
+        );
+        // b goes quiet; after down_after a's messages flow on their own.
+        for f in 2..5 {
+            a.push(msg("a", f), 1_500 * MS).expect("accepted");
+        }
+        let ev = a.poll(1_500 * MS);
+        assert!(
+            ev.contains(&Event::CameraDown { camera: "b".into() }),
+            "{ev:?}"
+        );
+        assert_eq!(released(&ev).len(), 4);
+        // b's frame 1 is now in the past: refused, counted.
+        let late = a.push(msg("b", 1), 1_600 * MS).expect_err("late");
+        assert_eq!((late.camera.as_str(), late.frame), ("b", 1));
+        assert_eq!(a.late, 1);
+        // A newer b message brings it back.
+        let ev = a.push(msg("b", 9), 1_700 * MS).expect("accepted");
+        assert_eq!(ev, vec![Event::CameraUp { camera: "b".into() }]);
+    }
+
+    #[test]
+    fn out_of_order_within_the_allowance_is_sorted() {
+        let mut a = Aligner::new(AlignParams {
+            lateness_ns: 100 * MS,
+            ..params()
+        });
+        let mut out = Vec::new();
+        for (i, (c, f)) in [("a", 1), ("b", 0), ("a", 0), ("b", 2), ("b", 1), ("a", 2)]
+            .into_iter()
+            .enumerate()
+        {
+            a.push(msg(c, f), i as i64).expect("within the allowance");
+            out.extend(released(&a.poll(i as i64)));
+        }
+        out.extend(released(&a.finish()));
+        assert_eq!(
+            out,
+            vec![
+                ("a".into(), 0),
+                ("b".into(), 0),
+                ("a".into(), 1),
+                ("b".into(), 1),
+                ("a".into(), 2),
+                ("b".into(), 2)
+            ]
+        );
+    }
+}
