@@ -28,11 +28,13 @@
 //! - [`message`]: the wire messages (JSON) and their Zenoh key expressions.
 //! - [`truth`]: ground truth of tire contact points: the long table, the
 //!   thesis's 12-column table, and the per-camera pixel table.
+//! - [`fused`]: the aggregator's fused tire points (long table).
 //! - [`version`]: format versions.
 //! - [`error`]: the error type, which names the file, line and field.
 
 pub mod camera;
 pub mod error;
+pub mod fused;
 pub mod message;
 pub mod stream;
 pub mod truth;
