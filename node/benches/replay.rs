@@ -20,8 +20,7 @@ use deckwatch_node::capture::replay::Replay;
 use deckwatch_node::capture::Capture;
 use deckwatch_node::config::NodeConfig;
 use deckwatch_node::daemon::load_models;
-use deckwatch_node::detect::yolo::Rgb;
-use deckwatch_node::pipeline::{Frame, Pipeline};
+use deckwatch_node::pipeline::Pipeline;
 use deckwatch_proto::message::TiresMessage;
 use deckwatch_proto::stream::RecordedStream;
 use zenoh::Wait;
@@ -147,22 +146,8 @@ fn main() {
         let mut p = Pipeline::new(camera.clone(), v, t, params);
         let (mut with_vehicle, mut empty) = (Vec::new(), Vec::new());
         for (k, f) in frames.iter().enumerate() {
-            let (gps_ns, sync, sigma) = f.gps.unwrap();
             let t0 = Instant::now();
-            let m = p
-                .process(&Frame {
-                    image: Rgb {
-                        data: &f.rgb,
-                        width: f.width as usize,
-                        height: f.height as usize,
-                    },
-                    frame: f.frame,
-                    capture_ns: f.capture_ns,
-                    gps_ns,
-                    sync,
-                    gps_sigma_ns: sigma,
-                })
-                .unwrap();
+            let m = p.process(&f.with_stamp(f.gps.unwrap())).unwrap();
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             if gate {
                 busy.push(!m.static_deck);

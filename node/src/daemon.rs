@@ -31,8 +31,8 @@ use crate::clock::gpsd::now_ns;
 use crate::clock::Clock;
 use crate::config::{CaptureSection, NodeConfig};
 use crate::detect::onnx::{Runtime, YoloModel};
-use crate::detect::yolo::{Rgb, Task};
-use crate::pipeline::{DeckStage, Frame, Mapped, Perception, Pipeline};
+use crate::detect::yolo::Task;
+use crate::pipeline::{DeckStage, Mapped, Perception, Pipeline};
 use crate::publish::{zenoh_config, Hold, Outbox};
 
 /// How a replay is paced.
@@ -373,12 +373,7 @@ fn capture_loop(
         }
         let t = stamp(&f, clock);
         counters.frames_in.fetch_add(1, Ordering::Relaxed);
-        let image = Rgb {
-            data: &f.rgb,
-            width: f.width as usize,
-            height: f.height as usize,
-        };
-        let mapped = match deck.process(&image, f.frame) {
+        let mapped = match deck.process(&f.image(), f.frame) {
             Ok(m) => m,
             Err(e) => break Err(anyhow!(e).context("mapping")),
         };
@@ -402,6 +397,13 @@ fn process_loop(
     mode: &str,
 ) -> Result<RunReport> {
     let started = Instant::now();
+    let health = Health {
+        cfg,
+        mode,
+        clock,
+        started,
+        queue,
+    };
     let mut report = RunReport::default();
     let mut period = Period::new(0, 0);
     let mut last_status = Instant::now();
@@ -413,23 +415,10 @@ fn process_loop(
     let mut last_summary = Instant::now();
     let mut first_frame: Option<Instant> = None;
     let result: Result<()> = (|| {
-        while let Some((f, (gps_ns, sync, sigma), mapped)) = queue.pop() {
+        while let Some((f, stamp, mapped)) = queue.pop() {
             first_frame.get_or_insert_with(Instant::now);
-            let image = Rgb {
-                data: &f.rgb,
-                width: f.width as usize,
-                height: f.height as usize,
-            };
-            let frame = Frame {
-                image,
-                frame: f.frame,
-                capture_ns: f.capture_ns,
-                gps_ns,
-                sync,
-                gps_sigma_ns: sigma,
-            };
             let msg = perception
-                .process(&frame, mapped)
+                .process(&f.with_stamp(stamp), mapped)
                 .with_context(|| format!("frame {}", f.frame))?;
             report.frames_out += 1;
             if msg.static_deck {
@@ -448,14 +437,10 @@ fn process_loop(
             let due_summary = last_summary.elapsed() >= summary_every;
             if due_status || due_summary {
                 let s = status_message(
-                    cfg,
-                    mode,
-                    clock,
-                    started,
+                    &health,
                     &period,
                     frames_in,
                     &report,
-                    queue,
                     &outbox,
                     last_mapping.clone(),
                     vehicles_in_view,
@@ -481,14 +466,10 @@ fn process_loop(
     report.publish_dropped = outbox.dropped;
     report.seconds = first_frame.map_or(0.0, |t| t.elapsed().as_secs_f64());
     let s = status_message(
-        cfg,
-        mode,
-        clock,
-        started,
+        &health,
         &period,
         report.frames_in,
         &report,
-        queue,
         &outbox,
         last_mapping,
         vehicles_in_view,
@@ -498,21 +479,27 @@ fn process_loop(
     result.map(|()| report)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn status_message(
-    cfg: &NodeConfig,
-    mode: &str,
-    clock: Option<&Clock>,
+/// What the status message and the summary line are made of, besides
+/// the period's counters.
+struct Health<'a> {
+    cfg: &'a NodeConfig,
+    mode: &'a str,
+    clock: Option<&'a Clock>,
     started: Instant,
+    queue: &'a FrameQueue<Item>,
+}
+
+fn status_message(
+    h: &Health<'_>,
     period: &Period,
     frames_in: u64,
     report: &RunReport,
-    queue: &FrameQueue<Item>,
     outbox: &Outbox,
     mapping: Option<MappingInfo>,
     vehicles_in_view: u32,
 ) -> StatusMessage {
-    let mut s = StatusMessage::new(&cfg.node.bridge, &cfg.node.camera, mode);
+    let (cfg, clock, queue) = (h.cfg, h.clock, h.queue);
+    let mut s = StatusMessage::new(&cfg.node.bridge, &cfg.node.camera, h.mode);
     let now = now_ns();
     match clock {
         Some(c) => {
@@ -528,7 +515,7 @@ fn status_message(
         }
     }
     let dt = period.start.elapsed().as_secs_f64().max(1e-9);
-    s.uptime_s = started.elapsed().as_secs_f64();
+    s.uptime_s = h.started.elapsed().as_secs_f64();
     s.frames_in = frames_in;
     s.frames_out = report.frames_out;
     s.frames_dropped = queue.dropped();

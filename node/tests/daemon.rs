@@ -15,8 +15,7 @@ use deckwatch_node::capture::Capture;
 use deckwatch_node::clock::Clock;
 use deckwatch_node::config::NodeConfig;
 use deckwatch_node::daemon::{load_models, record_frames};
-use deckwatch_node::detect::yolo::Rgb;
-use deckwatch_node::pipeline::{Frame, Pipeline};
+use deckwatch_node::pipeline::Pipeline;
 use deckwatch_proto::message::{status_key, tires_key, StageTimings, StatusMessage, TiresMessage};
 use deckwatch_proto::stream::{ClockSource, RecordedStream};
 use zenoh::Wait;
@@ -42,6 +41,22 @@ impl Drop for Child {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
+}
+
+/// A `deckwatch-node replay` process.
+fn replay(config: &Path, stream: &Path, pace: &str, stderr: Stdio) -> Child {
+    Child(
+        Command::new(NODE)
+            .args(["replay", "--config"])
+            .arg(config)
+            .arg("--stream")
+            .arg(stream)
+            .args(["--pace", pace])
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .unwrap(),
+    )
 }
 
 fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
@@ -83,21 +98,7 @@ fn library_messages(config: &Path, stream: &Path) -> Vec<TiresMessage> {
     let mut p = Pipeline::new(cam, v, t, params);
     let mut out = Vec::new();
     while let Some(f) = replay.next_frame().unwrap() {
-        let (gps_ns, sync, sigma) = f.gps.unwrap();
-        let msg = p
-            .process(&Frame {
-                image: Rgb {
-                    data: &f.rgb,
-                    width: f.width as usize,
-                    height: f.height as usize,
-                },
-                frame: f.frame,
-                capture_ns: f.capture_ns,
-                gps_ns,
-                sync,
-                gps_sigma_ns: sigma,
-            })
-            .unwrap();
+        let msg = p.process(&f.with_stamp(f.gps.unwrap())).unwrap();
         out.push(msg);
     }
     out
@@ -121,18 +122,7 @@ fn replay_publishes_every_frame_in_order_with_the_library_pipelines_tire_points(
     let (_sub, rx) = collect(&session, &key);
     let (_status_sub, status_rx) = collect(&session, &status_key(bridge, camera));
 
-    let mut child = Child(
-        Command::new(NODE)
-            .args(["replay", "--config"])
-            .arg(&config)
-            .arg("--stream")
-            .arg(stream)
-            .args(["--pace", "fast"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
+    let mut child = replay(&config, stream, "fast", Stdio::piped());
     let status = wait_exit(&mut child, Duration::from_secs(300));
     let mut log = String::new();
     if let Some(mut e) = child.0.stderr.take() {
@@ -194,18 +184,7 @@ fn sigterm_drains_flushes_and_exits_0() {
     let session = common::zenoh_listener(port);
     let key = tires_key(&cam.bridge, &cam.camera);
     let (_sub, rx) = collect(&session, &key);
-    let mut child = Child(
-        Command::new(NODE)
-            .args(["replay", "--config"])
-            .arg(&config)
-            .arg("--stream")
-            .arg(stream)
-            .args(["--pace", "realtime"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let mut child = replay(&config, stream, "realtime", Stdio::null());
     // Wait for the first messages, then stop it mid-stream.
     let first = rx
         .recv_timeout(Duration::from_secs(120))

@@ -18,6 +18,9 @@ pub mod v4l2;
 
 use deckwatch_proto::SyncState;
 
+use crate::detect::yolo::Rgb;
+use crate::pipeline::Frame;
+
 /// A decoded frame with its times.
 #[derive(Debug, Clone)]
 pub struct CapturedFrame {
@@ -34,6 +37,30 @@ pub struct CapturedFrame {
     pub host_ns: Option<i64>,
     /// GPS time, state and uncertainty, when the source knows them (replay).
     pub gps: Option<(i64, SyncState, u64)>,
+}
+
+impl CapturedFrame {
+    /// The picture, borrowed.
+    pub fn image(&self) -> Rgb<'_> {
+        Rgb {
+            data: &self.rgb,
+            width: self.width as usize,
+            height: self.height as usize,
+        }
+    }
+
+    /// The pipeline's view of this frame with its GPS stamp
+    /// `(gps_ns, sync, sigma_ns)`.
+    pub fn with_stamp(&self, (gps_ns, sync, gps_sigma_ns): (i64, SyncState, u64)) -> Frame<'_> {
+        Frame {
+            image: self.image(),
+            frame: self.frame,
+            capture_ns: self.capture_ns,
+            gps_ns,
+            sync,
+            gps_sigma_ns,
+        }
+    }
 }
 
 /// Why capture failed.
