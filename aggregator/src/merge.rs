@@ -1,0 +1,612 @@
+//! From aligned camera messages to fused tire points per vehicle.
+//!
+//! Pure: messages come in event-time order (from [`crate::align`]), fused
+//! records go out; nothing reads a clock or does I/O.
+//!
+//! - **Vehicles.** Each camera track (camera, track id) is bound, when it
+//!   first shows tire points on the deck, to the global vehicle whose
+//!   predicted tires are nearest (mean distance from each observed tire to
+//!   the vehicle's nearest predicted tire of the same side, within
+//!   `gate_m`), or starts a new vehicle. A binding is kept for the track's
+//!   life, so two trucks passing each other cannot swap through the
+//!   association: a camera track would have to swap first.
+//! - **Tire slots.** Within a vehicle, each side's tires are slots:
+//!   an observed tire joins the slot whose predicted position is nearest
+//!   (within `slot_gate_m`), or starts one. The vehicle is rigid: every
+//!   slot moves with the vehicle's one velocity, estimated from all slots'
+//!   consecutive observations (inverse-variance weighted, forgotten over
+//!   about a second, so that lane changes and speed changes are followed).
+//! - **Fusion.** Output times are a grid of `period_ns` on GPS time. For
+//!   each vehicle, grid time and slot, the observations within half a
+//!   period are carried to the grid time along the vehicle's velocity and
+//!   fused by their inverse covariances (plus the timing uncertainty times
+//!   the speed, along X).
+//! - **Axles.** A slot's axle is its rank along the direction of travel
+//!   among its side's slots, front first; it is assigned when the passage
+//!   is written, when the direction is known.
+//! - A vehicle not observed for `idle_ns` has left: its passage is
+//!   complete and returned by [`Merger::poll`].
+
+use std::collections::{BTreeMap, HashMap};
+
+use deckwatch_proto::fused::FusedRecord;
+use deckwatch_proto::message::TiresMessage;
+use deckwatch_proto::Side;
+
+/// Time constant of the velocity estimate's memory (s).
+const VELOCITY_MEMORY_S: f64 = 1.0;
+
+/// The lateral distance between a vehicle's N and S tires of one axle.
+const TRACK_WIDTH_M: std::ops::RangeInclusive<f64> = 1.2..=3.0;
+
+/// Settings of the merge.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MergeParams {
+    /// A new camera track joins a vehicle within this mean tire distance.
+    pub gate_m: f64,
+    /// A tire joins a slot of its vehicle within this distance.
+    pub slot_gate_m: f64,
+    /// Output grid period (GPS ns).
+    pub period_ns: i64,
+    /// A vehicle unseen this long has left.
+    pub idle_ns: i64,
+    /// Slots seen fewer times than this are dropped from the passage
+    /// (false tire detections).
+    pub min_slot_hits: usize,
+}
+
+impl Default for MergeParams {
+    fn default() -> Self {
+        Self {
+            gate_m: 1.5,
+            slot_gate_m: 0.8,
+            period_ns: 33_333_333,
+            idle_ns: 2_000_000_000,
+            min_slot_hits: 3,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct TirePoint {
+    t: i64,
+    x: f64,
+    y: f64,
+    cov: [[f64; 2]; 2],
+    /// Timing 1σ (s).
+    sigma_t: f64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Slot {
+    side: Option<Side>,
+    /// Last observation, for prediction and velocity.
+    last: Option<TirePoint>,
+    /// Observations by grid index.
+    bins: BTreeMap<i64, Vec<TirePoint>>,
+    hits: usize,
+}
+
+#[derive(Debug, Clone)]
+struct Vehicle {
+    id: u64,
+    classes: BTreeMap<String, usize>,
+    slots: Vec<Slot>,
+    /// Velocity estimate (m/s) with its weight sum, forgotten with a time
+    /// constant of [`VELOCITY_MEMORY_S`] (vehicles change lanes and speed).
+    v: [f64; 2],
+    v_weight: f64,
+    v_time: i64,
+    last_ns: i64,
+}
+
+impl Vehicle {
+    fn predict(&self, p: &TirePoint, t: i64) -> (f64, f64) {
+        let dt = (t - p.t) as f64 * 1e-9;
+        (p.x + self.v[0] * dt, p.y + self.v[1] * dt)
+    }
+
+    /// Mean distance of `tires` to this vehicle's nearest predicted tires:
+    /// of the same side where the vehicle has any, otherwise across it (a
+    /// camera on the other shoulder sees the other side): the same axle's
+    /// tire on the far side is at the same X, and 1.2–3.0 m (a track width)
+    /// to the north of an S tire, to the south of an N tire.
+    fn distance(&self, tires: &[(Side, TirePoint)]) -> Option<f64> {
+        let mut sum = 0.0;
+        for (side, p) in tires {
+            let same = self.slots.iter().any(|s| s.side == Some(*side));
+            let d = self
+                .slots
+                .iter()
+                .filter(|s| (s.side == Some(*side)) == same)
+                .filter_map(|s| s.last.as_ref())
+                .filter_map(|q| {
+                    let (x, y) = self.predict(q, p.t);
+                    if same {
+                        return Some((x - p.x).hypot(y - p.y));
+                    }
+                    // Far-side slot: north minus south must be a track width.
+                    let dy = if *side == Side::S { y - p.y } else { p.y - y };
+                    TRACK_WIDTH_M.contains(&dy).then(|| (x - p.x).abs())
+                })
+                .min_by(f64::total_cmp)?;
+            sum += d;
+        }
+        Some(sum / tires.len().max(1) as f64)
+    }
+
+    fn observe(&mut self, side: Side, p: TirePoint, params: &MergeParams) {
+        let best = self
+            .slots
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.side == Some(side))
+            .filter_map(|(i, s)| {
+                let q = s.last.as_ref()?;
+                let (x, y) = self.predict(q, p.t);
+                Some((i, (x - p.x).hypot(y - p.y)))
+            })
+            .filter(|(_, d)| *d <= params.slot_gate_m)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let i = match best {
+            Some((i, _)) => i,
+            None => {
+                self.slots.push(Slot {
+                    side: Some(side),
+                    ..Slot::default()
+                });
+                self.slots.len() - 1
+            }
+        };
+        // Rigid motion: every slot's displacement updates the one velocity.
+        if let Some(q) = self.slots[i].last {
+            let dt = (p.t - q.t) as f64 * 1e-9;
+            if dt > 1e-3 {
+                let var = (p.cov[0][0] + q.cov[0][0] + p.cov[1][1] + q.cov[1][1]) / 2.0;
+                let w = dt * dt / var.max(1e-6);
+                let vx = (p.x - q.x) / dt;
+                let vy = (p.y - q.y) / dt;
+                let decay = (-((p.t - self.v_time).max(0) as f64) * 1e-9 / VELOCITY_MEMORY_S).exp();
+                self.v_weight *= decay;
+                self.v_time = p.t;
+                let total = self.v_weight + w;
+                self.v[0] = (self.v[0] * self.v_weight + vx * w) / total;
+                self.v[1] = (self.v[1] * self.v_weight + vy * w) / total;
+                self.v_weight = total;
+            }
+        }
+        let bin = (p.t + params.period_ns / 2).div_euclid(params.period_ns);
+        let s = &mut self.slots[i];
+        s.last = Some(p);
+        s.hits += 1;
+        s.bins.entry(bin).or_default().push(p);
+        self.last_ns = self.last_ns.max(p.t);
+    }
+
+    fn class(&self) -> String {
+        self.classes
+            .iter()
+            .max_by_key(|(_, n)| **n)
+            .map_or_else(|| "vehicle".into(), |(c, _)| c.clone())
+    }
+
+    /// The fused records of the whole passage.
+    fn records(&self, params: &MergeParams) -> Vec<FusedRecord> {
+        let dir = if self.v[0] >= 0.0 { 1.0 } else { -1.0 };
+        let class = self.class();
+        let mut out = Vec::new();
+        let kept: Vec<&Slot> = self
+            .slots
+            .iter()
+            .filter(|s| s.hits >= params.min_slot_hits)
+            .collect();
+        for side in [Side::N, Side::S] {
+            // Rank slots front to rear by their mean position carried to a
+            // common time (the vehicle's last).
+            let mut ranked: Vec<(f64, &Slot)> = kept
+                .iter()
+                .filter(|s| s.side == Some(side))
+                .filter_map(|s| {
+                    let q = s.last.as_ref()?;
+                    let (x, _) = self.predict(q, self.last_ns);
+                    Some((x * dir, *s))
+                })
+                .collect();
+            ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+            for (axle, (_, slot)) in ranked.iter().enumerate() {
+                for (&bin, pts) in &slot.bins {
+                    let t = bin * params.period_ns;
+                    if let Some((x, y, sx, sy)) = self.fuse(pts, t) {
+                        out.push(FusedRecord {
+                            time_ns: t,
+                            vehicle: self.id,
+                            class: class.clone(),
+                            axle: axle as u32,
+                            side,
+                            x,
+                            y,
+                            sigma_x: sx,
+                            sigma_y: sy,
+                        });
+                    }
+                }
+            }
+        }
+        out.sort_by_key(|r| (r.time_ns, r.axle, r.side));
+        out
+    }
+
+    /// Inverse-covariance fusion of `pts` carried to time `t`.
+    fn fuse(&self, pts: &[TirePoint], t: i64) -> Option<(f64, f64, f64, f64)> {
+        let mut info = [[0.0f64; 2]; 2];
+        let mut vec = [0.0f64; 2];
+        for p in pts {
+            let (x, y) = self.predict(p, t);
+            let dt = (t - p.t) as f64 * 1e-9;
+            let speed2 = self.v[0] * self.v[0] + self.v[1] * self.v[1];
+            // Timing error moves the point along the motion.
+            let tv = speed2 * p.sigma_t * p.sigma_t;
+            let ux = if speed2 > 0.0 {
+                self.v[0] * self.v[0] / speed2
+            } else {
+                1.0
+            };
+            let uy = 1.0 - ux;
+            let c = [
+                [p.cov[0][0] + tv * ux + 1e-8 * dt.abs(), p.cov[0][1]],
+                [p.cov[1][0], p.cov[1][1] + tv * uy + 1e-8 * dt.abs()],
+            ];
+            let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+            if !(det.is_finite() && det > 0.0) {
+                continue;
+            }
+            let inv = [
+                [c[1][1] / det, -c[0][1] / det],
+                [-c[1][0] / det, c[0][0] / det],
+            ];
+            for i in 0..2 {
+                for j in 0..2 {
+                    info[i][j] += inv[i][j];
+                }
+            }
+            vec[0] += inv[0][0] * x + inv[0][1] * y;
+            vec[1] += inv[1][0] * x + inv[1][1] * y;
+        }
+        let det = info[0][0] * info[1][1] - info[0][1] * info[1][0];
+        if !(det.is_finite() && det > 0.0) {
+            return None;
+        }
+        let cov = [
+            [info[1][1] / det, -info[0][1] / det],
+            [-info[1][0] / det, info[0][0] / det],
+        ];
+        let x = cov[0][0] * vec[0] + cov[0][1] * vec[1];
+        let y = cov[1][0] * vec[0] + cov[1][1] * vec[1];
+        Some((x, y, cov[0][0].sqrt(), cov[1][1].sqrt()))
+    }
+}
+
+/// A completed passage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Passage {
+    pub vehicle: u64,
+    pub class: String,
+    /// Mean velocity (m/s, X and Y).
+    pub velocity: [f64; 2],
+    pub first_ns: i64,
+    pub last_ns: i64,
+    pub records: Vec<FusedRecord>,
+}
+
+/// The merge. See the module docs.
+#[derive(Debug)]
+pub struct Merger {
+    params: MergeParams,
+    vehicles: Vec<Vehicle>,
+    bindings: HashMap<(String, u64), u64>,
+    next_id: u64,
+    first_seen: HashMap<u64, i64>,
+}
+
+impl Merger {
+    pub fn new(params: MergeParams) -> Self {
+        Self {
+            params,
+            vehicles: Vec::new(),
+            bindings: HashMap::new(),
+            next_id: 1,
+            first_seen: HashMap::new(),
+        }
+    }
+
+    /// Vehicles on the deck now.
+    pub fn active(&self) -> usize {
+        self.vehicles.len()
+    }
+
+    /// Takes one message (in event-time order).
+    pub fn push(&mut self, msg: &TiresMessage) {
+        let sigma_t = msg.gps_sigma_ns as f64 * 1e-9;
+        for v in &msg.vehicles {
+            let tires: Vec<(Side, TirePoint)> = v
+                .tires
+                .iter()
+                .filter_map(|t| {
+                    let w = t.world?;
+                    Some((
+                        t.side,
+                        TirePoint {
+                            t: msg.gps_ns,
+                            x: w.x,
+                            y: w.y,
+                            cov: w.cov,
+                            sigma_t,
+                        },
+                    ))
+                })
+                .collect();
+            if tires.is_empty() {
+                continue;
+            }
+            let key = (msg.camera.clone(), v.track);
+            let id = match self.bindings.get(&key) {
+                Some(&id) if self.vehicles.iter().any(|x| x.id == id) => id,
+                _ => {
+                    let near = self
+                        .vehicles
+                        .iter()
+                        .filter_map(|x| Some((x.id, x.distance(&tires)?)))
+                        .filter(|(_, d)| *d <= self.params.gate_m)
+                        .min_by(|a, b| a.1.total_cmp(&b.1));
+                    let id = match near {
+                        Some((id, _)) => id,
+                        None => {
+                            let id = self.next_id;
+                            self.next_id += 1;
+                            self.vehicles.push(Vehicle {
+                                id,
+                                classes: BTreeMap::new(),
+                                slots: Vec::new(),
+                                v: [0.0; 2],
+                                v_weight: 0.0,
+                                v_time: msg.gps_ns,
+                                last_ns: msg.gps_ns,
+                            });
+                            self.first_seen.insert(id, msg.gps_ns);
+                            id
+                        }
+                    };
+                    self.bindings.insert(key, id);
+                    id
+                }
+            };
+            let Some(veh) = self.vehicles.iter_mut().find(|x| x.id == id) else {
+                continue;
+            };
+            *veh.classes.entry(v.class.clone()).or_default() += 1;
+            for (side, p) in tires {
+                veh.observe(side, p, &self.params);
+            }
+        }
+    }
+
+    /// Passages of vehicles unseen since `now_ns - idle_ns` (event time).
+    pub fn poll(&mut self, now_ns: i64) -> Vec<Passage> {
+        let idle = self.params.idle_ns;
+        let (done, keep): (Vec<Vehicle>, Vec<Vehicle>) = std::mem::take(&mut self.vehicles)
+            .into_iter()
+            .partition(|v| now_ns - v.last_ns > idle);
+        self.vehicles = keep;
+        done.into_iter().map(|v| self.passage(v)).collect()
+    }
+
+    /// Every remaining passage (at the end of the input).
+    pub fn finish(&mut self) -> Vec<Passage> {
+        let all = std::mem::take(&mut self.vehicles);
+        all.into_iter().map(|v| self.passage(v)).collect()
+    }
+
+    fn passage(&mut self, v: Vehicle) -> Passage {
+        self.bindings.retain(|_, id| *id != v.id);
+        Passage {
+            vehicle: v.id,
+            class: v.class(),
+            velocity: v.v,
+            first_ns: self.first_seen.remove(&v.id).unwrap_or(v.last_ns),
+            last_ns: v.last_ns,
+            records: v.records(&self.params),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use deckwatch_proto::message::{
+        MappingInfo, MappingState, TireObservation, VehicleObservation, WorldPoint,
+    };
+
+    const MS: i64 = 1_000_000;
+    const FRAME: i64 = 33_333_333;
+
+    /// A tri-axle truck's tires at time t: front at x0 + v t, axles 0, 3.6,
+    /// 4.9 m behind it, lane centre `y`.
+    fn tires(x0: f64, v: f64, y: f64, t: i64) -> Vec<(u32, Side, f64, f64)> {
+        let dir = v.signum();
+        let front = x0 + v * t as f64 * 1e-9;
+        let mut out = Vec::new();
+        for (a, off) in [(0u32, 0.0), (1, 3.6), (2, 4.9)] {
+            for (side, dy) in [(Side::N, 1.2), (Side::S, -1.2)] {
+                out.push((a, side, front - dir * off, y + dy));
+            }
+        }
+        out
+    }
+
+    /// A camera's message: it sees the tires on its side within its X range,
+    /// with a deterministic error pattern of ±`noise` m.
+    #[allow(clippy::too_many_arguments)]
+    fn message(
+        camera: &str,
+        side: Side,
+        range: (f64, f64),
+        t: i64,
+        trucks: &[(u64, f64, f64, f64)],
+        noise: f64,
+    ) -> TiresMessage {
+        let mut m = TiresMessage::new(
+            "b",
+            camera,
+            0,
+            MappingInfo {
+                state: MappingState::Good,
+                landmarks: 8,
+                rms_px: Some(0.1),
+                held_frames: 0,
+            },
+        );
+        m.gps_ns = t;
+        m.gps_sigma_ns = 1_000;
+        for &(track, x0, v, y) in trucks {
+            let mut obs = Vec::new();
+            for (i, (a, s, x, yy)) in tires(x0, v, y, t).into_iter().enumerate() {
+                if s != side || !(range.0..=range.1).contains(&x) {
+                    continue;
+                }
+                let e = noise
+                    * if (i as i64 + t / FRAME) % 2 == 0 {
+                        1.0
+                    } else {
+                        -1.0
+                    };
+                obs.push(TireObservation {
+                    tire: i as u32,
+                    axle: a,
+                    side: s,
+                    confidence: 0.9,
+                    pixel: [0.0, 0.0],
+                    world: Some(WorldPoint {
+                        x: x + e,
+                        y: yy - e,
+                        cov: [[0.0004, 0.0], [0.0, 0.0004]],
+                    }),
+                });
+            }
+            if !obs.is_empty() {
+                m.vehicles.push(VehicleObservation {
+                    track,
+                    class: "dump_truck".into(),
+                    confidence: 0.9,
+                    bbox: [0.0; 4],
+                    tires: obs,
+                });
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn two_cameras_one_truck_one_vehicle_fused_on_the_grid() {
+        let mut mg = Merger::new(MergeParams::default());
+        // Camera a (N) at frame times, camera b (S) 11 ms later; 22 m/s.
+        for k in 0..60 {
+            let t = k * FRAME;
+            mg.push(&message(
+                "a",
+                Side::N,
+                (0.0, 60.0),
+                t,
+                &[(1, 10.0, 22.0, -1.8)],
+                0.02,
+            ));
+            mg.push(&message(
+                "b",
+                Side::S,
+                (0.0, 60.0),
+                t + 11 * MS,
+                &[(7, 10.0, 22.0, -1.8)],
+                0.02,
+            ));
+        }
+        let passages = mg.finish();
+        assert_eq!(passages.len(), 1, "one vehicle");
+        let p = &passages[0];
+        assert!((p.velocity[0] - 22.0).abs() < 0.1, "{:?}", p.velocity);
+        let mut worst: f64 = 0.0;
+        for r in &p.records {
+            let truth = tires(10.0, 22.0, -1.8, r.time_ns);
+            let (_, _, x, y) = truth
+                .iter()
+                .find(|(a, s, _, _)| *a == r.axle && *s == r.side)
+                .copied()
+                .expect("the slot's axle exists");
+            worst = worst.max((x - r.x).hypot(y - r.y));
+            assert_eq!(r.time_ns % FRAME, 0, "on the grid");
+        }
+        // Each record fuses one observation with ±2 cm of error, carried
+        // at most half a frame: within 4 cm.
+        assert!(worst < 0.04, "worst {worst} m");
+        assert_eq!(
+            p.records.iter().filter(|r| r.time_ns == 30 * FRAME).count(),
+            6
+        );
+    }
+
+    #[test]
+    fn trucks_passing_in_opposite_directions_stay_two_vehicles() {
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..90 {
+            let t = k * FRAME;
+            let trucks = [(1, 5.0, 16.0, -1.8), (2, 55.0, -16.0, 1.8)];
+            mg.push(&message("n", Side::N, (0.0, 60.0), t, &trucks, 0.01));
+            mg.push(&message(
+                "s",
+                Side::S,
+                (0.0, 60.0),
+                t + 7 * MS,
+                &[(4, 5.0, 16.0, -1.8), (5, 55.0, -16.0, 1.8)],
+                0.01,
+            ));
+        }
+        let passages = mg.finish();
+        assert_eq!(passages.len(), 2);
+        for p in &passages {
+            let east = p.velocity[0] > 0.0;
+            let (x0, v, y) = if east {
+                (5.0, 16.0, -1.8)
+            } else {
+                (55.0, -16.0, 1.8)
+            };
+            assert!((p.velocity[0] - v).abs() < 0.2, "{:?}", p.velocity);
+            for r in &p.records {
+                let truth = tires(x0, v, y, r.time_ns);
+                let (_, _, x, yy) = truth
+                    .iter()
+                    .find(|(a, s, _, _)| *a == r.axle && *s == r.side)
+                    .copied()
+                    .expect("axle");
+                assert!((x - r.x).hypot(yy - r.y) < 0.03, "{r:?} vs {x},{yy}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_vehicle_idle_for_long_is_a_completed_passage() {
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..10 {
+            mg.push(&message(
+                "a",
+                Side::N,
+                (0.0, 60.0),
+                k * FRAME,
+                &[(1, 10.0, 22.0, -1.8)],
+                0.0,
+            ));
+        }
+        assert!(mg.poll(10 * FRAME).is_empty());
+        let done = mg.poll(10 * FRAME + 3_000 * MS);
+        assert_eq!(done.len(), 1);
+        assert_eq!(mg.active(), 0);
+        assert_eq!(done[0].class, "dump_truck");
+    }
+}
