@@ -9,10 +9,11 @@ export DECKWATCH_ORT_LIB ?= $(CURDIR)/.deps/onnxruntime/libonnxruntime.so.1.31.1
 deps:
 	@bash deploy/install-deps.sh
 
-# The main job: render Table 5.1 scenario t07 (80 km/h eastward) on cameras
-# 4 and 6 with ground truth, and print where the output is.
+# The main job: Table 5.1 scenario t07 (80 km/h eastward) rendered on
+# cameras 4 and 6, replayed into two camera nodes, merged by the aggregator
+# over Zenoh on loopback, scored against the ground truth.
 demo: deps
-	cargo run --release -p deckwatch-sim -- render --scenario t07 --cameras 4,6 --png-every 30 --out $(DEMO_OUT)
+	bash deploy/demo.sh $(DEMO_OUT)
 
 # Every test, plus the formatting and lint gates.
 test: deps

@@ -13,9 +13,14 @@
 //!   tire error (thesis Fig. 5.9), percentiles, RMS, coverage, identity
 //!   switches.
 //!
-//! Smoothing, the outputs, the daemon and the end-to-end demo are built on
-//! top of these.
+//! - [`config`]: the aggregator's TOML; [`daemon`]: `run` — Zenoh in,
+//!   aligned, merged, passages appended to `tires.csv` and `passages.csv`.
+//!
+//! Still to come: smoothing of completed passages (RTS), the fused Zenoh
+//! outputs, the thesis's 12-column and Parquet outputs, the score plot.
 
 pub mod align;
+pub mod config;
+pub mod daemon;
 pub mod merge;
 pub mod score;

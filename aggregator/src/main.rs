@@ -5,6 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
+use deckwatch_aggregator::config::AggregatorConfig;
+use deckwatch_aggregator::daemon;
 use deckwatch_aggregator::score::{score, ScoreParams};
 use deckwatch_proto::fused::read_fused;
 use deckwatch_proto::truth::read_truth;
@@ -22,6 +24,13 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Subscribe to the bridge's cameras and write fused tire histories.
+    Run {
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// Check a config; print it resolved, or the error (exit 2).
+    CheckConfig { file: PathBuf },
     /// Score a fused output (tires.csv) against ground truth (truth.csv).
     Score {
         #[arg(long)]
@@ -51,8 +60,44 @@ fn parse_range(s: &str) -> Result<(f64, f64)> {
     Ok((a, b))
 }
 
+fn init_logs(cfg: &AggregatorConfig) {
+    use std::io::IsTerminal;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .or_else(|_| tracing_subscriber::EnvFilter::try_new(&cfg.log.level))
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let json = match cfg.log.format.as_str() {
+        "json" => true,
+        "pretty" => false,
+        _ => !std::io::stderr().is_terminal(),
+    };
+    let b = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = if json {
+        b.json().flatten_event(true).try_init()
+    } else {
+        b.try_init()
+    };
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::CheckConfig { file } => {
+            let cfg = AggregatorConfig::load(&file)?;
+            print!("{}", cfg.to_toml());
+            Ok(())
+        }
+        Command::Run { config } => {
+            let cfg = AggregatorConfig::load(&config)?;
+            init_logs(&cfg);
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()
+                .context("starting the async runtime")?;
+            rt.block_on(daemon::run(cfg, daemon::signals()))?;
+            Ok(())
+        }
         Command::Score {
             truth,
             output,

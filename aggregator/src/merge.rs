@@ -21,9 +21,9 @@
 //!   period are carried to the grid time along the vehicle's velocity and
 //!   fused by their inverse covariances (plus the timing uncertainty times
 //!   the speed, along X).
-//! - **Axles.** A slot's axle is its rank along the direction of travel
-//!   among its side's slots, front first; it is assigned when the passage
-//!   is written, when the direction is known.
+//! - **Axles.** Assigned when the passage is written, when the direction
+//!   is known: the slots of both sides, carried to a common time, are
+//!   clustered along the direction of travel, front first.
 //! - A vehicle not observed for `idle_ns` has left: its passage is
 //!   complete and returned by [`Merger::poll`].
 
@@ -32,6 +32,10 @@ use std::collections::{BTreeMap, HashMap};
 use deckwatch_proto::fused::FusedRecord;
 use deckwatch_proto::message::TiresMessage;
 use deckwatch_proto::Side;
+
+/// Tires further apart than this along the vehicle are on different axles
+/// (the closest axles of a tandem are about 1.3 m apart).
+const AXLE_GAP_M: f64 = 0.7;
 
 /// Time constant of the velocity estimate's memory (s).
 const VELOCITY_MEMORY_S: f64 = 1.0;
@@ -183,6 +187,55 @@ impl Vehicle {
         self.last_ns = self.last_ns.max(p.t);
     }
 
+    fn sides(&self) -> (bool, bool) {
+        let has = |side| {
+            self.slots
+                .iter()
+                .any(|s| s.side == Some(side) && s.hits > 0)
+        };
+        (has(Side::N), has(Side::S))
+    }
+
+    /// Whether `other`, seen only from the other shoulder, is this same
+    /// vehicle: the same velocity (within 1.5 m/s) and its tires at this
+    /// vehicle's axles' X (mean |ΔX| within `gate_m`) a track width across,
+    /// both carried to time `t`.
+    fn same_as(&self, other: &Vehicle, t: i64, gate_m: f64) -> bool {
+        let (an, as_) = self.sides();
+        let (bn, bs) = other.sides();
+        let opposite = (an && !as_ && bs && !bn) || (as_ && !an && bn && !bs);
+        let dv = (self.v[0] - other.v[0]).hypot(self.v[1] - other.v[1]);
+        if !opposite || dv > 1.5 || self.v_weight <= 0.0 || other.v_weight <= 0.0 {
+            return false;
+        }
+        let tires: Vec<(Side, TirePoint)> = other
+            .slots
+            .iter()
+            .filter_map(|s| {
+                let q = s.last?;
+                let (x, y) = other.predict(&q, t);
+                Some((s.side?, TirePoint { t, x, y, ..q }))
+            })
+            .collect();
+        self.distance(&tires).is_some_and(|d| d <= gate_m)
+    }
+
+    /// Takes `other`'s slots and observations.
+    fn absorb(&mut self, other: Vehicle) {
+        for (c, n) in other.classes {
+            *self.classes.entry(c).or_default() += n;
+        }
+        let total = self.v_weight + other.v_weight;
+        if total > 0.0 {
+            for i in 0..2 {
+                self.v[i] = (self.v[i] * self.v_weight + other.v[i] * other.v_weight) / total;
+            }
+        }
+        self.v_weight = total;
+        self.slots.extend(other.slots);
+        self.last_ns = self.last_ns.max(other.last_ns);
+    }
+
     fn class(&self) -> String {
         self.classes
             .iter()
@@ -190,45 +243,60 @@ impl Vehicle {
             .map_or_else(|| "vehicle".into(), |(c, _)| c.clone())
     }
 
-    /// The fused records of the whole passage.
+    /// The fused records of the whole passage. Slots seen rarely (fewer
+    /// than `min_slot_hits`, or than a fifth of the best slot's hits) are
+    /// dropped as false detections; the rest, carried to a common time,
+    /// are clustered into axles along the direction of travel (a new axle
+    /// where the gap exceeds [`AXLE_GAP_M`]), both sides together, so that
+    /// an axle's N and S tires get the same number and a tire split over
+    /// two slots is one again.
     fn records(&self, params: &MergeParams) -> Vec<FusedRecord> {
         let dir = if self.v[0] >= 0.0 { 1.0 } else { -1.0 };
         let class = self.class();
-        let mut out = Vec::new();
-        let kept: Vec<&Slot> = self
+        let best = self.slots.iter().map(|s| s.hits).max().unwrap_or(0);
+        let floor = params.min_slot_hits.max(best / 5);
+        let mut placed: Vec<(f64, &Slot)> = self
             .slots
             .iter()
-            .filter(|s| s.hits >= params.min_slot_hits)
+            .filter(|s| s.hits >= floor)
+            .filter_map(|s| {
+                let q = s.last.as_ref()?;
+                let (x, _) = self.predict(q, self.last_ns);
+                Some((x * dir, s))
+            })
             .collect();
-        for side in [Side::N, Side::S] {
-            // Rank slots front to rear by their mean position carried to a
-            // common time (the vehicle's last).
-            let mut ranked: Vec<(f64, &Slot)> = kept
-                .iter()
-                .filter(|s| s.side == Some(side))
-                .filter_map(|s| {
-                    let q = s.last.as_ref()?;
-                    let (x, _) = self.predict(q, self.last_ns);
-                    Some((x * dir, *s))
-                })
-                .collect();
-            ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
-            for (axle, (_, slot)) in ranked.iter().enumerate() {
-                for (&bin, pts) in &slot.bins {
-                    let t = bin * params.period_ns;
-                    if let Some((x, y, sx, sy)) = self.fuse(pts, t) {
-                        out.push(FusedRecord {
-                            time_ns: t,
-                            vehicle: self.id,
-                            class: class.clone(),
-                            axle: axle as u32,
-                            side,
-                            x,
-                            y,
-                            sigma_x: sx,
-                            sigma_y: sy,
-                        });
-                    }
+        placed.sort_by(|a, b| b.0.total_cmp(&a.0));
+        // (axle, side) → the bins of every slot there.
+        let mut axles: BTreeMap<(u32, Side), BTreeMap<i64, Vec<TirePoint>>> = BTreeMap::new();
+        let mut axle = 0u32;
+        let mut prev: Option<f64> = None;
+        for (along, slot) in placed {
+            if prev.is_some_and(|p| p - along > AXLE_GAP_M) {
+                axle += 1;
+            }
+            prev = Some(along);
+            let Some(side) = slot.side else { continue };
+            let bins = axles.entry((axle, side)).or_default();
+            for (&b, pts) in &slot.bins {
+                bins.entry(b).or_default().extend(pts.iter().copied());
+            }
+        }
+        let mut out = Vec::new();
+        for ((axle, side), bins) in &axles {
+            for (&bin, pts) in bins {
+                let t = bin * params.period_ns;
+                if let Some((x, y, sx, sy)) = self.fuse(pts, t) {
+                    out.push(FusedRecord {
+                        time_ns: t,
+                        vehicle: self.id,
+                        class: class.clone(),
+                        axle: *axle,
+                        side: *side,
+                        x,
+                        y,
+                        sigma_x: sx,
+                        sigma_y: sy,
+                    });
                 }
             }
         }
@@ -387,7 +455,41 @@ impl Merger {
             for (side, p) in tires {
                 veh.observe(side, p, &self.params);
             }
+            self.merge_across(id, msg.gps_ns);
         }
+    }
+
+    /// A camera track seen first from far away can start a vehicle of its
+    /// own; once it is clearly the same vehicle as one seen from the other
+    /// shoulder, the two become one (the older id stays).
+    fn merge_across(&mut self, id: u64, t: i64) {
+        let Some(i) = self.vehicles.iter().position(|v| v.id == id) else {
+            return;
+        };
+        let gate = self.params.gate_m;
+        let Some(j) = (0..self.vehicles.len())
+            .find(|&j| j != i && self.vehicles[j].same_as(&self.vehicles[i], t, gate))
+        else {
+            return;
+        };
+        let (keep, gone) = if self.vehicles[j].id < id {
+            (j, i)
+        } else {
+            (i, j)
+        };
+        let other = self.vehicles.remove(gone);
+        let keep = if gone < keep { keep - 1 } else { keep };
+        let (kid, gid) = (self.vehicles[keep].id, other.id);
+        for b in self.bindings.values_mut() {
+            if *b == gid {
+                *b = kid;
+            }
+        }
+        if let Some(first) = self.first_seen.remove(&gid) {
+            let f = self.first_seen.entry(kid).or_insert(first);
+            *f = (*f).min(first);
+        }
+        self.vehicles[keep].absorb(other);
     }
 
     /// Passages of vehicles unseen since `now_ns - idle_ns` (event time).
@@ -588,6 +690,46 @@ mod tests {
                 assert!((x - r.x).hypot(yy - r.y) < 0.03, "{r:?} vs {x},{yy}");
             }
         }
+    }
+
+    #[test]
+    fn a_track_first_seen_far_off_joins_its_vehicle_across_the_deck() {
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..60 {
+            let t = k * FRAME;
+            mg.push(&message(
+                "a",
+                Side::N,
+                (0.0, 60.0),
+                t,
+                &[(1, 10.0, 22.0, -1.8)],
+                0.02,
+            ));
+            // Camera b's first 10 frames are 2.5 m off along X (far range).
+            let mut m = message(
+                "b",
+                Side::S,
+                (0.0, 60.0),
+                t + 11 * MS,
+                &[(7, 10.0, 22.0, -1.8)],
+                0.02,
+            );
+            if k < 10 {
+                for v in &mut m.vehicles {
+                    for tire in &mut v.tires {
+                        if let Some(w) = tire.world.as_mut() {
+                            w.x += 2.5;
+                        }
+                    }
+                }
+            }
+            mg.push(&m);
+        }
+        let passages = mg.finish();
+        assert_eq!(passages.len(), 1, "one vehicle");
+        let sides: std::collections::BTreeSet<Side> =
+            passages[0].records.iter().map(|r| r.side).collect();
+        assert_eq!(sides.len(), 2);
     }
 
     #[test]

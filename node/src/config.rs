@@ -319,6 +319,20 @@ pub struct ZenohSection {
     pub status_every_s: f64,
 }
 
+impl ZenohSection {
+    /// The Zenoh link this section describes.
+    pub fn link(&self) -> deckwatch_proto::transport::Link {
+        deckwatch_proto::transport::Link {
+            config: self.config.clone(),
+            mode: self.mode.clone(),
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            multicast_scouting: self.multicast_scouting,
+            overrides: self.overrides.clone(),
+        }
+    }
+}
+
 impl Default for ZenohSection {
     fn default() -> Self {
         Self {
@@ -632,33 +646,11 @@ impl NodeConfig {
                 return bad(key, format!("{v} is not a positive number"));
             }
         }
-        if let Some(mode) = &self.zenoh.mode {
-            if !matches!(mode.as_str(), "peer" | "client" | "router") {
-                return bad(
-                    "zenoh.mode",
-                    format!("\"{mode}\" is not peer, client or router"),
-                );
-            }
-        }
-        for (i, e) in self
-            .zenoh
-            .connect
-            .iter()
-            .chain(&self.zenoh.listen)
-            .enumerate()
-        {
-            if !e.contains('/') {
-                let key = if i < self.zenoh.connect.len() {
-                    "zenoh.connect"
-                } else {
-                    "zenoh.listen"
-                };
-                return bad(
-                    key,
-                    format!("\"{e}\" is not a Zenoh endpoint like tcp/10.0.0.2:7447"),
-                );
-            }
-        }
+        deckwatch_proto::transport::check_link(&self.zenoh.link()).map_err(|e| ConfigError {
+            path: path.clone(),
+            key: Some(e.key),
+            message: e.message,
+        })?;
         if self.queue.capacity == 0 {
             return bad("queue.capacity", "must be at least 1".into());
         }

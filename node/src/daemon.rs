@@ -33,7 +33,8 @@ use crate::config::{CaptureSection, NodeConfig};
 use crate::detect::onnx::{Runtime, YoloModel};
 use crate::detect::yolo::Task;
 use crate::pipeline::{DeckStage, Mapped, Perception, Pipeline};
-use crate::publish::{zenoh_config, Hold, Outbox};
+use crate::publish::{Hold, Outbox};
+use deckwatch_proto::transport::zenoh_config;
 
 /// How a replay is paced.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -220,7 +221,7 @@ pub async fn run(
         Source::Replay { .. } => None,
     };
 
-    let zc = zenoh_config(&cfg.zenoh)?;
+    let zc = zenoh_config(&cfg.zenoh.link())?;
     let session = zenoh::open(zc)
         .await
         .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;

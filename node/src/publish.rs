@@ -27,13 +27,11 @@ use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
-use crate::config::ZenohSection;
-
 /// Why publishing failed.
 #[derive(Debug, thiserror::Error)]
 pub enum PublishError {
-    #[error("zenoh config: `{key}`: {message}")]
-    Config { key: String, message: String },
+    #[error(transparent)]
+    Config(#[from] deckwatch_proto::transport::LinkError),
     #[error("zenoh: {0}")]
     Zenoh(String),
     #[error("no subscriber matched {key} within {seconds} s")]
@@ -42,44 +40,6 @@ pub enum PublishError {
 
 fn zerr(e: impl std::fmt::Display) -> PublishError {
     PublishError::Zenoh(e.to_string())
-}
-
-/// The Zenoh config of a `[zenoh]` section: the file (or Zenoh's defaults),
-/// then mode, endpoints, scouting, then the overrides.
-pub fn zenoh_config(cfg: &ZenohSection) -> Result<zenoh::Config, PublishError> {
-    let mut z = match &cfg.config {
-        Some(p) => zenoh::Config::from_file(p).map_err(|e| PublishError::Config {
-            key: "zenoh.config".into(),
-            message: format!("{}: {e}", p.display()),
-        })?,
-        None => zenoh::Config::default(),
-    };
-    let mut set = |key: &str, value: String, from: &str| {
-        z.insert_json5(key, &value)
-            .map_err(|e| PublishError::Config {
-                key: from.into(),
-                message: format!("{key} = {value}: {e}"),
-            })
-    };
-    if let Some(mode) = &cfg.mode {
-        set("mode", format!("\"{mode}\""), "zenoh.mode")?;
-    }
-    let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
-    if !cfg.connect.is_empty() {
-        set("connect/endpoints", list(&cfg.connect), "zenoh.connect")?;
-    }
-    if !cfg.listen.is_empty() {
-        set("listen/endpoints", list(&cfg.listen), "zenoh.listen")?;
-    }
-    set(
-        "scouting/multicast/enabled",
-        cfg.multicast_scouting.to_string(),
-        "zenoh.multicast_scouting",
-    )?;
-    for (k, v) in &cfg.overrides {
-        set(k, v.clone(), &format!("zenoh.overrides.{k}"))?;
-    }
-    Ok(z)
 }
 
 /// What the outbox does while no subscriber matches.

@@ -8,7 +8,8 @@
 //! Same conventions as the ground-truth long table (`truth`), so that an
 //! output is scored against the truth line by line.
 
-use std::path::Path;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
 use crate::csvio::{self, Fields};
 use crate::{ProtoError, Side};
@@ -64,14 +65,43 @@ fn parse_fused(f: &Fields<'_>) -> Result<FusedRecord, String> {
     })
 }
 
+fn write_line(w: &mut dyn Write, r: &FusedRecord) -> std::io::Result<()> {
+    writeln!(
+        w,
+        "{},{},{},{},{},{:.6},{:.6},{:.6},{:.6}",
+        r.time_ns, r.vehicle, r.class, r.axle, r.side, r.x, r.y, r.sigma_x, r.sigma_y
+    )
+}
+
 pub fn write_fused(path: &Path, records: &[FusedRecord]) -> Result<(), ProtoError> {
-    csvio::write_rows(path, &FUSED_HEADER, records, |w, r| {
-        writeln!(
-            w,
-            "{},{},{},{},{},{:.6},{:.6},{:.6},{:.6}",
-            r.time_ns, r.vehicle, r.class, r.axle, r.side, r.x, r.y, r.sigma_x, r.sigma_y
-        )
-    })
+    csvio::write_rows(path, &FUSED_HEADER, records, write_line)
+}
+
+/// A fused table written as results come: the header at creation, then
+/// each batch appended and flushed, so a stop loses nothing written.
+pub struct FusedWriter {
+    path: PathBuf,
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+impl FusedWriter {
+    pub fn create(path: &Path) -> Result<Self, ProtoError> {
+        let err = |e| ProtoError::io(path, e);
+        let mut file = std::io::BufWriter::new(std::fs::File::create(path).map_err(err)?);
+        writeln!(file, "{}", FUSED_HEADER.join(",")).map_err(err)?;
+        file.flush().map_err(err)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+        })
+    }
+
+    pub fn append(&mut self, records: &[FusedRecord]) -> Result<(), ProtoError> {
+        for r in records {
+            write_line(&mut self.file, r).map_err(|e| ProtoError::io(&self.path, e))?;
+        }
+        self.file.flush().map_err(|e| ProtoError::io(&self.path, e))
+    }
 }
 
 pub fn read_fused(path: &Path) -> Result<Vec<FusedRecord>, ProtoError> {
@@ -99,6 +129,10 @@ mod tests {
         }];
         write_fused(&p, &rows).unwrap();
         assert_eq!(read_fused(&p).unwrap(), rows);
+        let mut w = FusedWriter::create(&p).unwrap();
+        w.append(&rows).unwrap();
+        w.append(&rows).unwrap();
+        assert_eq!(read_fused(&p).unwrap().len(), 2);
         let text = std::fs::read_to_string(&p).unwrap();
         std::fs::write(&p, text.replace(",S,", ",W,")).unwrap();
         let e = read_fused(&p).unwrap_err().to_string();

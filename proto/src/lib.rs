@@ -29,6 +29,8 @@
 //! - [`truth`]: ground truth of tire contact points: the long table, the
 //!   thesis's 12-column table, and the per-camera pixel table.
 //! - [`fused`]: the aggregator's fused tire points (long table).
+//! - `transport` (feature `zenoh`): the Zenoh link of a config as a Zenoh
+//!   config.
 //! - [`version`]: format versions.
 //! - [`error`]: the error type, which names the file, line and field.
 
@@ -37,6 +39,8 @@ pub mod error;
 pub mod fused;
 pub mod message;
 pub mod stream;
+#[cfg(feature = "zenoh")]
+pub mod transport;
 pub mod truth;
 pub mod version;
 

@@ -1,0 +1,297 @@
+//! The aggregator's configuration (TOML). Unknown keys are errors; every
+//! value is checked by [`AggregatorConfig::load`], whose error names the
+//! file and the key. Relative paths are relative to the config file.
+//! `deploy/aggregator.toml` is the commented template.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use deckwatch_proto::transport::{check_link, Link};
+use serde::{Deserialize, Serialize};
+
+use crate::align::AlignParams;
+use crate::merge::MergeParams;
+
+/// A configuration problem, naming the file and the key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    pub path: PathBuf,
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.key {
+            Some(k) => write!(f, "{}: `{k}`: {}", self.path.display(), self.message),
+            None => write!(f, "{}: {}", self.path.display(), self.message),
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// `[aggregator]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AggregatorSection {
+    /// Bridge id: subscribes to `deckwatch/<bridge>/cam/*/tires`.
+    pub bridge: String,
+    /// Cameras to wait for from the start (others join when they report).
+    #[serde(default)]
+    pub cameras: Vec<String>,
+    /// Output directory: `tires.csv` (fused long table), `passages.csv`.
+    pub out: PathBuf,
+}
+
+/// `[align]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlignSection {
+    /// How late (GPS time behind its own newest) a camera's message may be.
+    pub lateness_s: f64,
+    /// A camera silent this long (arrival time) no longer holds time back.
+    pub down_after_s: f64,
+}
+
+impl Default for AlignSection {
+    fn default() -> Self {
+        let a = AlignParams::default();
+        Self {
+            lateness_s: a.lateness_ns as f64 * 1e-9,
+            down_after_s: a.down_after_ns as f64 * 1e-9,
+        }
+    }
+}
+
+/// `[merge]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MergeSection {
+    pub gate_m: f64,
+    pub slot_gate_m: f64,
+    /// Output period (s); the thesis's cameras ran at 30 fps.
+    pub period_s: f64,
+    /// A vehicle unseen this long has left the bridge.
+    pub idle_s: f64,
+    pub min_slot_hits: usize,
+}
+
+impl Default for MergeSection {
+    fn default() -> Self {
+        let m = MergeParams::default();
+        Self {
+            gate_m: m.gate_m,
+            slot_gate_m: m.slot_gate_m,
+            period_s: m.period_ns as f64 * 1e-9,
+            idle_s: m.idle_ns as f64 * 1e-9,
+            min_slot_hits: m.min_slot_hits,
+        }
+    }
+}
+
+/// `[zenoh]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohSection {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub config: Option<PathBuf>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mode: Option<String>,
+    pub connect: Vec<String>,
+    pub listen: Vec<String>,
+    pub multicast_scouting: bool,
+    pub overrides: BTreeMap<String, String>,
+}
+
+/// `[log]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogSection {
+    /// `auto`, `pretty` or `json`.
+    pub format: String,
+    pub level: String,
+}
+
+impl Default for LogSection {
+    fn default() -> Self {
+        Self {
+            format: "auto".into(),
+            level: "info".into(),
+        }
+    }
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AggregatorConfig {
+    pub aggregator: AggregatorSection,
+    #[serde(default)]
+    pub align: AlignSection,
+    #[serde(default)]
+    pub merge: MergeSection,
+    #[serde(default)]
+    pub zenoh: ZenohSection,
+    #[serde(default)]
+    pub log: LogSection,
+    #[serde(skip)]
+    pub source: PathBuf,
+}
+
+impl AggregatorConfig {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            path: path.to_path_buf(),
+            key: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let mut c: Self = toml::from_str(text).map_err(|e| {
+            let at = e.span().map(|s| {
+                let before = &text[..s.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                format!("line {line}: ")
+            });
+            ConfigError {
+                path: path.to_path_buf(),
+                key: None,
+                message: format!("{}{}", at.unwrap_or_default(), e.message().trim_end()),
+            }
+        })?;
+        c.source = path.to_path_buf();
+        let base = path.parent().unwrap_or(Path::new("."));
+        if c.aggregator.out.is_relative() {
+            c.aggregator.out = base.join(&c.aggregator.out);
+        }
+        if let Some(p) = c.zenoh.config.as_mut() {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        c.validate()?;
+        Ok(c)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| {
+            Err(ConfigError {
+                path: self.source.clone(),
+                key: Some(key.into()),
+                message,
+            })
+        };
+        let id_ok = |s: &str| {
+            !s.is_empty()
+                && s.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        };
+        if !id_ok(&self.aggregator.bridge) {
+            return bad(
+                "aggregator.bridge",
+                format!("\"{}\" is not an id", self.aggregator.bridge),
+            );
+        }
+        if let Some(c) = self.aggregator.cameras.iter().find(|c| !id_ok(c)) {
+            return bad("aggregator.cameras", format!("\"{c}\" is not an id"));
+        }
+        for (key, v) in [
+            ("align.lateness_s", self.align.lateness_s),
+            ("align.down_after_s", self.align.down_after_s),
+            ("merge.gate_m", self.merge.gate_m),
+            ("merge.slot_gate_m", self.merge.slot_gate_m),
+            ("merge.period_s", self.merge.period_s),
+            ("merge.idle_s", self.merge.idle_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, format!("{v} is not a non-negative number"));
+            }
+        }
+        if self.merge.period_s < 1e-3 {
+            return bad(
+                "merge.period_s",
+                format!("{} s is too short", self.merge.period_s),
+            );
+        }
+        if let Some(p) = &self.zenoh.config {
+            if !p.is_file() {
+                return bad("zenoh.config", format!("{} does not exist", p.display()));
+            }
+        }
+        check_link(&self.link()).map_err(|e| ConfigError {
+            path: self.source.clone(),
+            key: Some(e.key),
+            message: e.message,
+        })
+    }
+
+    pub fn link(&self) -> Link {
+        Link {
+            config: self.zenoh.config.clone(),
+            mode: self.zenoh.mode.clone(),
+            connect: self.zenoh.connect.clone(),
+            listen: self.zenoh.listen.clone(),
+            multicast_scouting: self.zenoh.multicast_scouting,
+            overrides: self.zenoh.overrides.clone(),
+        }
+    }
+
+    pub fn align_params(&self) -> AlignParams {
+        AlignParams {
+            expected: self.aggregator.cameras.clone(),
+            lateness_ns: (self.align.lateness_s * 1e9) as i64,
+            down_after_ns: (self.align.down_after_s * 1e9) as i64,
+        }
+    }
+
+    pub fn merge_params(&self) -> MergeParams {
+        MergeParams {
+            gate_m: self.merge.gate_m,
+            slot_gate_m: self.merge.slot_gate_m,
+            period_ns: (self.merge.period_s * 1e9).round() as i64,
+            idle_ns: (self.merge.idle_s * 1e9) as i64,
+            min_slot_hits: self.merge.min_slot_hits,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_deploy_template_is_valid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/aggregator.toml");
+        let text = std::fs::read_to_string(&path).expect("template");
+        let c = AggregatorConfig::from_toml(&text, &path).expect("valid");
+        assert_eq!(c.merge_params(), MergeParams::default());
+        assert_eq!(c.aggregator.cameras.len(), 4);
+    }
+
+    #[test]
+    fn defaults_paths_and_errors() {
+        let p = Path::new("/etc/deckwatch/aggregator.toml");
+        let c = AggregatorConfig::from_toml("[aggregator]\nbridge = \"b1\"\nout = \"out\"\n", p)
+            .expect("valid");
+        assert_eq!(c.aggregator.out, Path::new("/etc/deckwatch/out"));
+        assert_eq!(c.merge_params(), MergeParams::default());
+        let e = AggregatorConfig::from_toml(
+            "[aggregator]\nbridge = \"b1\"\nout = \"o\"\n[merge]\ngate_m = nan\n",
+            p,
+        )
+        .expect_err("nan");
+        assert_eq!(e.key.as_deref(), Some("merge.gate_m"));
+        let e =
+            AggregatorConfig::from_toml("[aggregator]\nbridge = \"b1\"\nout = \"o\"\nfoo = 1\n", p)
+                .expect_err("unknown key");
+        assert!(e.to_string().contains("foo"), "{e}");
+    }
+}
