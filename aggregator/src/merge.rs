@@ -22,8 +22,9 @@
 //!   fused by their inverse covariances (plus the timing uncertainty times
 //!   the speed, along X).
 //! - **Axles.** Assigned when the passage is written, when the direction
-//!   is known: the slots of both sides, carried to a common time, are
-//!   clustered along the direction of travel, front first.
+//!   is known: the slots of both sides — each at its most precise
+//!   observation, carried to a common time — are clustered along the
+//!   direction of travel, front first.
 //! - A vehicle not observed for `idle_ns` has left: its passage is
 //!   complete and returned by [`Merger::poll`].
 
@@ -36,6 +37,9 @@ use deckwatch_proto::Side;
 /// Tires further apart than this along the vehicle are on different axles
 /// (the closest axles of a tandem are about 1.3 m apart).
 const AXLE_GAP_M: f64 = 0.7;
+
+/// How far off its side's line of tires a slot may be (m).
+const LATERAL_TOLERANCE_M: f64 = 0.4;
 
 /// Time constant of the velocity estimate's memory (s).
 const VELOCITY_MEMORY_S: f64 = 1.0;
@@ -86,6 +90,9 @@ struct Slot {
     side: Option<Side>,
     /// Last observation, for prediction and velocity.
     last: Option<TirePoint>,
+    /// The most precise observation (smallest covariance trace): where the
+    /// slot sits on the vehicle, for numbering the axles.
+    best: Option<TirePoint>,
     /// Observations by grid index.
     bins: BTreeMap<i64, Vec<TirePoint>>,
     hits: usize,
@@ -181,6 +188,10 @@ impl Vehicle {
         }
         let bin = (p.t + params.period_ns / 2).div_euclid(params.period_ns);
         let s = &mut self.slots[i];
+        let trace = |q: &TirePoint| q.cov[0][0] + q.cov[1][1];
+        if s.best.is_none_or(|b| trace(&p) < trace(&b)) {
+            s.best = Some(p);
+        }
         s.last = Some(p);
         s.hits += 1;
         s.bins.entry(bin).or_default().push(p);
@@ -244,8 +255,9 @@ impl Vehicle {
     }
 
     /// The fused records of the whole passage. Slots seen rarely (fewer
-    /// than `min_slot_hits`, or than a fifth of the best slot's hits) are
-    /// dropped as false detections; the rest, carried to a common time,
+    /// than `min_slot_hits`, or than a fifth of the best slot's hits) or
+    /// off their side's line of tires are dropped as false detections; the
+    /// rest, carried to a common time,
     /// are clustered into axles along the direction of travel (a new axle
     /// where the gap exceeds [`AXLE_GAP_M`]), both sides together, so that
     /// an axle's N and S tires get the same number and a tire split over
@@ -255,12 +267,35 @@ impl Vehicle {
         let class = self.class();
         let best = self.slots.iter().map(|s| s.hits).max().unwrap_or(0);
         let floor = params.min_slot_hits.max(best / 5);
-        let mut placed: Vec<(f64, &Slot)> = self
-            .slots
-            .iter()
-            .filter(|s| s.hits >= floor)
+        let frequent: Vec<&Slot> = self.slots.iter().filter(|s| s.hits >= floor).collect();
+        // A side's outer tires lie on one line along the vehicle: a slot
+        // off that line (the median of the side's slots) by more than
+        // LATERAL_TOLERANCE_M is something else (an inner tire, a shadow).
+        let line = |side: Side| {
+            let mut ys: Vec<f64> = frequent
+                .iter()
+                .filter(|s| s.side == Some(side))
+                .filter_map(|s| s.best.map(|b| b.y))
+                .collect();
+            ys.sort_by(f64::total_cmp);
+            ys.get(ys.len() / 2).copied()
+        };
+        let (line_n, line_s) = (line(Side::N), line(Side::S));
+        let mut placed: Vec<(f64, &Slot)> = frequent
+            .into_iter()
+            .filter(|s| {
+                let l = if s.side == Some(Side::N) {
+                    line_n
+                } else {
+                    line_s
+                };
+                match (l, s.best) {
+                    (Some(l), Some(b)) => (b.y - l).abs() <= LATERAL_TOLERANCE_M,
+                    _ => false,
+                }
+            })
             .filter_map(|s| {
-                let q = s.last.as_ref()?;
+                let q = s.best.as_ref()?;
                 let (x, _) = self.predict(q, self.last_ns);
                 Some((x * dir, s))
             })

@@ -190,6 +190,10 @@ fn run_t07_cameras_4_and_6() -> Outcome {
     let passages = std::fs::read_to_string(agg_out.join("passages.csv")).unwrap();
     let s = score(&truth, &fused, &ScoreParams::default());
     eprintln!("{}\n{passages}", s.table());
+    if std::env::var_os("DECKWATCH_E2E_KEEP").is_some() {
+        // Diagnostic: keep the streams, configs and outputs.
+        eprintln!("kept {}", dir.keep().display());
+    }
     Outcome {
         fused: fused.len(),
         passages: passages.lines().count() - 1,
