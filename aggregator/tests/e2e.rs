@@ -20,31 +20,36 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// The node binary of this build (built here if the workspace's tests did
-/// not build it already).
+/// The node binary of this build. `cargo test --workspace` (what `make
+/// test` runs) builds every binary of the workspace before the tests, so
+/// it is there and fresh; a lone `cargo test -p deckwatch-aggregator`
+/// builds it here if it is missing (a second build with other features:
+/// slow, so not done when the binary exists).
 fn node_binary() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let dir = exe.parent().unwrap().parent().unwrap();
     let bin = dir.join("deckwatch-node");
-    let profile = if dir.file_name().is_some_and(|n| n == "release") {
-        "release"
-    } else {
-        "test"
-    };
-    let st = Command::new(env!("CARGO"))
-        .args([
-            "build",
-            "--profile",
-            profile,
-            "-p",
-            "deckwatch-node",
-            "--bin",
-            "deckwatch-node",
-        ])
-        .current_dir(repo())
-        .status()
-        .unwrap();
-    assert!(st.success(), "building deckwatch-node");
+    if !bin.is_file() {
+        let profile = if dir.file_name().is_some_and(|n| n == "release") {
+            "release"
+        } else {
+            "test"
+        };
+        let st = Command::new(env!("CARGO"))
+            .args([
+                "build",
+                "--profile",
+                profile,
+                "-p",
+                "deckwatch-node",
+                "--bin",
+                "deckwatch-node",
+            ])
+            .current_dir(repo())
+            .status()
+            .unwrap();
+        assert!(st.success(), "building deckwatch-node");
+    }
     assert!(bin.is_file(), "{} missing", bin.display());
     bin
 }
