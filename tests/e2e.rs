@@ -14,21 +14,16 @@ use deckwatch_proto::fused::read_fused;
 use deckwatch_proto::stream::RecordedStream;
 use deckwatch_proto::truth::read_truth;
 
-const AGGREGATOR: &str = env!("CARGO_BIN_EXE_deckwatch-aggregator");
-
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// The node binary of this build. `cargo test --workspace` (what `make
-/// test` runs) builds every binary of the workspace before the tests, so
-/// it is there and fresh; a lone `cargo test -p deckwatch-aggregator`
-/// builds it here if it is missing (a second build with other features:
-/// slow, so not done when the binary exists).
-fn node_binary() -> PathBuf {
+/// A binary of this build of the workspace, built here if missing (a
+/// build with other features: slow, so not done when it exists).
+fn workspace_binary(package: &str, name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let dir = exe.parent().unwrap().parent().unwrap();
-    let bin = dir.join("deckwatch-node");
+    let bin = dir.join(name);
     if !bin.is_file() {
         let profile = if dir.file_name().is_some_and(|n| n == "release") {
             "release"
@@ -36,19 +31,11 @@ fn node_binary() -> PathBuf {
             "test"
         };
         let st = Command::new(env!("CARGO"))
-            .args([
-                "build",
-                "--profile",
-                profile,
-                "-p",
-                "deckwatch-node",
-                "--bin",
-                "deckwatch-node",
-            ])
+            .args(["build", "--profile", profile, "-p", package, "--bin", name])
             .current_dir(repo())
             .status()
             .unwrap();
-        assert!(st.success(), "building deckwatch-node");
+        assert!(st.success(), "building {name}");
     }
     assert!(bin.is_file(), "{} missing", bin.display());
     bin
@@ -84,7 +71,8 @@ fn wait(c: &mut Kill, limit: Duration) -> std::process::ExitStatus {
 
 /// Renders, replays and aggregates; returns what came out.
 fn run_t07_cameras_4_and_6() -> Outcome {
-    let node = node_binary();
+    let node = workspace_binary("deckwatch-node", "deckwatch-node");
+    let aggregator = workspace_binary("deckwatch-aggregator", "deckwatch-aggregator");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("render");
     let job = deckwatch_sim::record::RenderJob {
@@ -121,7 +109,7 @@ fn run_t07_cameras_4_and_6() -> Outcome {
         ),
     )
     .unwrap();
-    let check = Command::new(AGGREGATOR)
+    let check = Command::new(&aggregator)
         .arg("check-config")
         .arg(&agg_cfg)
         .output()
@@ -132,7 +120,7 @@ fn run_t07_cameras_4_and_6() -> Outcome {
         String::from_utf8_lossy(&check.stderr)
     );
     let mut agg = Kill(
-        Command::new(AGGREGATOR)
+        Command::new(&aggregator)
             .args(["run", "--config"])
             .arg(&agg_cfg)
             .stdout(Stdio::null())
