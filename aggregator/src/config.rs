@@ -4,7 +4,6 @@
 //! `deploy/aggregator.toml` is the commented template.
 
 use std::collections::BTreeMap;
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 use deckwatch_proto::transport::{check_link, Link};
@@ -13,24 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::align::AlignParams;
 use crate::merge::MergeParams;
 
-/// A configuration problem, naming the file and the key.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConfigError {
-    pub path: PathBuf,
-    pub key: Option<String>,
-    pub message: String,
-}
-
-impl fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match &self.key {
-            Some(k) => write!(f, "{}: `{k}`: {}", self.path.display(), self.message),
-            None => write!(f, "{}: {}", self.path.display(), self.message),
-        }
-    }
-}
-
-impl std::error::Error for ConfigError {}
+pub use deckwatch_proto::config::ConfigError;
 
 /// `[aggregator]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -142,27 +124,12 @@ pub struct AggregatorConfig {
 
 impl AggregatorConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            path: path.to_path_buf(),
-            key: None,
-            message: format!("cannot read: {e}"),
-        })?;
+        let text = deckwatch_proto::config::read(path)?;
         Self::from_toml(&text, path)
     }
 
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut c: Self = toml::from_str(text).map_err(|e| {
-            let at = e.span().map(|s| {
-                let before = &text[..s.start.min(text.len())];
-                let line = before.matches('\n').count() + 1;
-                format!("line {line}: ")
-            });
-            ConfigError {
-                path: path.to_path_buf(),
-                key: None,
-                message: format!("{}{}", at.unwrap_or_default(), e.message().trim_end()),
-            }
-        })?;
+        let mut c: Self = deckwatch_proto::config::parse_toml(text, path)?;
         c.source = path.to_path_buf();
         let base = path.parent().unwrap_or(Path::new("."));
         if c.aggregator.out.is_relative() {
@@ -189,19 +156,10 @@ impl AggregatorConfig {
                 message,
             })
         };
-        let id_ok = |s: &str| {
-            !s.is_empty()
-                && s.chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-        };
-        if !id_ok(&self.aggregator.bridge) {
-            return bad(
-                "aggregator.bridge",
-                format!("\"{}\" is not an id", self.aggregator.bridge),
-            );
-        }
-        if let Some(c) = self.aggregator.cameras.iter().find(|c| !id_ok(c)) {
-            return bad("aggregator.cameras", format!("\"{c}\" is not an id"));
+        let path = &self.source;
+        deckwatch_proto::config::check_id(path, "aggregator.bridge", &self.aggregator.bridge)?;
+        for c in &self.aggregator.cameras {
+            deckwatch_proto::config::check_id(path, "aggregator.cameras", c)?;
         }
         for (key, v) in [
             ("align.lateness_s", self.align.lateness_s),

@@ -19,7 +19,6 @@
 //! | `[queue]`, `[log]`, `[record]` | queue size, log format and summary period, recording bitrate |
 
 use std::collections::BTreeMap;
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 use deckwatch_proto::CameraConfig;
@@ -31,35 +30,7 @@ use crate::motion::MotionParams;
 use crate::pipeline::PipelineParams;
 use crate::track::deepsort::DeepSortParams;
 
-/// A configuration problem, naming the file and the key.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConfigError {
-    pub path: PathBuf,
-    /// The key (`section.field`), when the problem is one value.
-    pub key: Option<String>,
-    pub message: String,
-}
-
-impl fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match &self.key {
-            Some(k) => write!(f, "{}: `{k}`: {}", self.path.display(), self.message),
-            None => write!(f, "{}: {}", self.path.display(), self.message),
-        }
-    }
-}
-
-impl std::error::Error for ConfigError {}
-
-impl ConfigError {
-    fn key(path: &Path, key: impl Into<String>, message: impl Into<String>) -> Self {
-        Self {
-            path: path.to_path_buf(),
-            key: Some(key.into()),
-            message: message.into(),
-        }
-    }
-}
+pub use deckwatch_proto::config::ConfigError;
 
 /// `[node]`: who this node is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -446,30 +417,13 @@ impl NodeConfig {
     /// Files it names are checked to exist; the camera config is parsed and
     /// validated ([`NodeConfig::camera`]).
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            path: path.to_path_buf(),
-            key: None,
-            message: format!("cannot read: {e}"),
-        })?;
+        let text = deckwatch_proto::config::read(path)?;
         Self::from_toml(&text, path)
     }
 
     /// Parses TOML text as if read from `path`.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut cfg: Self = toml::from_str(text).map_err(|e| {
-            // One line: where, then what (the parser's own text spans lines).
-            let at = e.span().map(|s| {
-                let before = &text[..s.start.min(text.len())];
-                let line = before.matches('\n').count() + 1;
-                let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-                format!("line {line}, column {col}: ")
-            });
-            ConfigError {
-                path: path.to_path_buf(),
-                key: None,
-                message: format!("{}{}", at.unwrap_or_default(), e.message().trim_end()),
-            }
-        })?;
+        let mut cfg: Self = deckwatch_proto::config::parse_toml(text, path)?;
         cfg.source = path.to_path_buf();
         let base = path.parent().unwrap_or(Path::new("."));
         let resolve = |p: &mut PathBuf| {
@@ -499,21 +453,8 @@ impl NodeConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let path = &self.source;
         let bad = |key: &str, msg: String| Err(ConfigError::key(path, key, msg));
-        for (key, id) in [
-            ("node.bridge", &self.node.bridge),
-            ("node.camera", &self.node.camera),
-        ] {
-            if id.is_empty()
-                || !id
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-            {
-                return bad(
-                    key,
-                    format!("\"{id}\" is not an id (letters, digits, '-', '_'; it is part of Zenoh keys)"),
-                );
-            }
-        }
+        deckwatch_proto::config::check_id(path, "node.bridge", &self.node.bridge)?;
+        deckwatch_proto::config::check_id(path, "node.camera", &self.node.camera)?;
         let files = [
             ("models.vehicle", &self.models.vehicle, "model"),
             ("models.tire", &self.models.tire, "model"),

@@ -375,12 +375,7 @@ pub const COPLANAR_TOLERANCE_M: f64 = 0.01;
 pub const COLLINEAR_RELATIVE_TOLERANCE: f64 = 1e-3;
 
 fn check_id(path: &Path, field: &str, id: &str) -> Result<(), ProtoError> {
-    let ok = !id.is_empty()
-        && id.len() <= 64
-        && id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-    if ok {
+    if crate::config::is_id(id) {
         Ok(())
     } else {
         Err(ProtoError::invalid(

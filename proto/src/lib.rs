@@ -23,6 +23,8 @@
 //!
 //! - [`camera`]: the camera config (TOML): intrinsics, distortion, nominal
 //!   pose, landmarks; and its validation.
+//! - [`config`]: what the programs' config files share (errors naming
+//!   the file and key, one-line TOML errors, ids).
 //! - [`stream`]: the recorded-stream directory: manifest, H.264 Annex-B
 //!   video, `rpicam-vid`-style timestamp file, per-frame index.
 //! - [`message`]: the wire messages (JSON) and their Zenoh key expressions.
@@ -35,6 +37,7 @@
 //! - [`error`]: the error type, which names the file, line and field.
 
 pub mod camera;
+pub mod config;
 pub mod error;
 pub mod fused;
 pub mod message;
