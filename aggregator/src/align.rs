@@ -98,14 +98,6 @@ impl Aligner {
         }
     }
 
-    /// The cameras known, with whether each is down.
-    pub fn cameras(&self) -> Vec<(String, bool)> {
-        self.cameras
-            .iter()
-            .map(|(k, c)| (k.clone(), c.down))
-            .collect()
-    }
-
     /// Takes a message that arrived at `arrival_ns`.
     pub fn push(&mut self, msg: TiresMessage, arrival_ns: i64) -> Result<Vec<Event>, Late> {
         self.start.get_or_insert(arrival_ns);

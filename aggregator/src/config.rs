@@ -3,7 +3,6 @@
 //! file and the key. Relative paths are relative to the config file.
 //! `deploy/aggregator.toml` is the commented template.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use deckwatch_proto::transport::{check_link, Link};
@@ -73,20 +72,6 @@ impl Default for MergeSection {
     }
 }
 
-/// `[zenoh]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields, default)]
-pub struct ZenohSection {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub config: Option<PathBuf>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub mode: Option<String>,
-    pub connect: Vec<String>,
-    pub listen: Vec<String>,
-    pub multicast_scouting: bool,
-    pub overrides: BTreeMap<String, String>,
-}
-
 /// `[log]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -115,7 +100,7 @@ pub struct AggregatorConfig {
     #[serde(default)]
     pub merge: MergeSection,
     #[serde(default)]
-    pub zenoh: ZenohSection,
+    pub zenoh: Link,
     #[serde(default)]
     pub log: LogSection,
     #[serde(skip)]
@@ -184,22 +169,11 @@ impl AggregatorConfig {
                 return bad("zenoh.config", format!("{} does not exist", p.display()));
             }
         }
-        check_link(&self.link()).map_err(|e| ConfigError {
+        check_link(&self.zenoh).map_err(|e| ConfigError {
             path: self.source.clone(),
             key: Some(e.key),
             message: e.message,
         })
-    }
-
-    pub fn link(&self) -> Link {
-        Link {
-            config: self.zenoh.config.clone(),
-            mode: self.zenoh.mode.clone(),
-            connect: self.zenoh.connect.clone(),
-            listen: self.zenoh.listen.clone(),
-            multicast_scouting: self.zenoh.multicast_scouting,
-            overrides: self.zenoh.overrides.clone(),
-        }
     }
 
     pub fn align_params(&self) -> AlignParams {

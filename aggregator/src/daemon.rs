@@ -93,7 +93,7 @@ pub async fn run(
         report: Report::default(),
     };
 
-    let session = zenoh::open(zenoh_config(&cfg.link())?)
+    let session = zenoh::open(zenoh_config(&cfg.zenoh)?)
         .await
         .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
     let key = all_tires_key(&cfg.aggregator.bridge);

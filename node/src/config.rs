@@ -410,12 +410,16 @@ pub struct NodeConfig {
     /// The file this was read from (for messages).
     #[serde(skip)]
     pub source: PathBuf,
+    /// The camera config `node.camera_config` names, parsed and checked
+    /// once at load.
+    #[serde(skip)]
+    camera: Option<CameraConfig>,
 }
 
 impl NodeConfig {
     /// Reads, resolves (paths relative to the file) and validates a config.
-    /// Files it names are checked to exist; the camera config is parsed and
-    /// validated ([`NodeConfig::camera`]).
+    /// Files it names are checked to exist; the camera config is parsed,
+    /// validated and kept ([`NodeConfig::camera`]).
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = deckwatch_proto::config::read(path)?;
         Self::from_toml(&text, path)
@@ -441,6 +445,11 @@ impl NodeConfig {
             resolve(p);
         }
         cfg.validate()?;
+        if let Some(p) = &cfg.node.camera_config {
+            let cam = cfg.camera_at(p)?;
+            cfg.check_camera(&cam, p)?;
+            cfg.camera = Some(cam);
+        }
         Ok(cfg)
     }
 
@@ -449,7 +458,8 @@ impl NodeConfig {
         toml::to_string(self).unwrap_or_default()
     }
 
-    /// Checks every value; the error names the first bad key.
+    /// Checks every value but the camera config (see [`NodeConfig::load`]);
+    /// the error names the first bad key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let path = &self.source;
         let bad = |key: &str, msg: String| Err(ConfigError::key(path, key, msg));
@@ -607,10 +617,6 @@ impl NodeConfig {
                 format!("\"{}\" is not a tracing filter", self.log.level),
             );
         }
-        if let Some(p) = &self.node.camera_config {
-            let cam = self.camera_at(p)?;
-            self.check_camera(&cam, p)?;
-        }
         Ok(())
     }
 
@@ -630,12 +636,8 @@ impl NodeConfig {
     }
 
     /// The camera config named by `node.camera_config`, if any.
-    pub fn camera(&self) -> Result<Option<CameraConfig>, ConfigError> {
-        self.node
-            .camera_config
-            .as_deref()
-            .map(|p| self.camera_at(p))
-            .transpose()
+    pub fn camera(&self) -> Option<&CameraConfig> {
+        self.camera.as_ref()
     }
 
     /// Checks that a camera config belongs to this node.

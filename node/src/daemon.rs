@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use deckwatch_proto::message::{status_key, tires_key, MappingInfo, StageTimings, StatusMessage};
-use deckwatch_proto::stream::{write_stream_metadata, ClockSource, INDEX_HEADER};
+use deckwatch_proto::stream::{index_line, write_stream_metadata, ClockSource, INDEX_HEADER};
 use deckwatch_proto::{CameraConfig, IndexRecord, StreamManifest, SyncState};
 
 use crate::capture::queue::{FrameQueue, Policy};
@@ -90,16 +90,16 @@ pub fn load_models(cfg: &NodeConfig) -> Result<(YoloModel, YoloModel)> {
 
 /// Opens the source; returns it with the camera config to use.
 fn open_source(cfg: &NodeConfig, source: &Source) -> Result<(Box<dyn Capture>, CameraConfig)> {
-    let node_camera = cfg.camera()?;
+    let node_camera = cfg.camera();
     match source {
         Source::Replay { stream, .. } => {
-            let (r, cam) = Replay::open(stream, node_camera.as_ref())?;
+            let (r, cam) = Replay::open(stream, node_camera)?;
             cfg.check_camera(&cam, stream)?;
             tracing::info!(stream = %stream.display(), frames = r.frame_count(), "replaying");
             Ok((Box::new(r), cam))
         }
         Source::Live => {
-            let cam = node_camera.ok_or_else(|| {
+            let cam = node_camera.cloned().ok_or_else(|| {
                 anyhow!(
                     "{}: `node.camera_config` is required with a live camera",
                     cfg.source.display()
@@ -661,11 +661,7 @@ pub fn record_frames(
             sync,
             gps_sigma_ns: sigma,
         };
-        writeln!(
-            index_file,
-            "{},{},{},{},{}",
-            r.frame, r.capture_ns, r.gps_ns, r.sync, r.gps_sigma_ns
-        )?;
+        writeln!(index_file, "{}", index_line(&r))?;
         index_file.flush()?;
         records.push(r);
     }

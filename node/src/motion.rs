@@ -86,11 +86,6 @@ impl MotionGate {
         }
     }
 
-    /// Deck points sampled.
-    pub fn grid_len(&self) -> usize {
-        self.grid.len()
-    }
-
     /// Compares this frame with the previous one.
     pub fn update(&mut self, img: Gray<'_>, mapping: &DeckMapping) -> Motion {
         let moving = Motion {

@@ -262,13 +262,17 @@ pub fn read_index(path: &Path) -> Result<Vec<IndexRecord>, ProtoError> {
     }
 }
 
+/// One line of `index.csv` (without the newline).
+pub fn index_line(r: &IndexRecord) -> String {
+    format!(
+        "{},{},{},{},{}",
+        r.frame, r.capture_ns, r.gps_ns, r.sync, r.gps_sigma_ns
+    )
+}
+
 pub fn write_index(path: &Path, records: &[IndexRecord]) -> Result<(), ProtoError> {
     csvio::write_rows(path, &INDEX_HEADER, records, |w, r| {
-        writeln!(
-            w,
-            "{},{},{},{},{}",
-            r.frame, r.capture_ns, r.gps_ns, r.sync, r.gps_sigma_ns
-        )
+        writeln!(w, "{}", index_line(r))
     })
 }
 

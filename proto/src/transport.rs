@@ -9,11 +9,16 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-/// Where and how to join the Zenoh network.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// Where and how to join the Zenoh network: a config's `[zenoh]` section
+/// (the aggregator's as is; the node's adds its publishing settings).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Link {
+    /// A Zenoh JSON5 config file; Zenoh's defaults when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub config: Option<PathBuf>,
     /// `peer`, `client` or `router`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mode: Option<String>,
     pub connect: Vec<String>,
     pub listen: Vec<String>,

@@ -103,7 +103,6 @@ impl AnnexB {
 
 /// A recorded stream opened for replay.
 pub struct Replay {
-    dir: PathBuf,
     video: PathBuf,
     file: File,
     splitter: AnnexB,
@@ -163,7 +162,6 @@ impl Replay {
         let decoder = Decoder::new().map_err(|e| src(format!("H.264 decoder: {e}")))?;
         Ok((
             Self {
-                dir: dir.to_path_buf(),
                 video,
                 file,
                 splitter: AnnexB::default(),
@@ -184,10 +182,6 @@ impl Replay {
     /// Frames in the index.
     pub fn frame_count(&self) -> usize {
         self.index.len()
-    }
-
-    pub fn dir(&self) -> &Path {
-        &self.dir
     }
 
     fn err(&self, message: String) -> CaptureError {

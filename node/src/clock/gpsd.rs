@@ -12,7 +12,7 @@
 
 use std::io::{BufRead, BufReader, ErrorKind, Write};
 use std::net::{SocketAddr, TcpStream};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -131,14 +131,6 @@ pub fn parse_iso8601(s: &str) -> Option<i64> {
     Some(((days * 24 + h) * 60 + mi) * 60_000_000_000 + whole * 1_000_000_000 + frac_ns)
 }
 
-/// What the client thread reports about itself.
-#[derive(Debug, Default)]
-pub struct GpsdStatus {
-    pub connected: AtomicBool,
-    pub connects: AtomicU64,
-    pub bad_lines: AtomicU64,
-}
-
 /// Settings of the client.
 #[derive(Debug, Clone, Copy)]
 pub struct GpsdParams {
@@ -149,7 +141,6 @@ pub struct GpsdParams {
 
 /// The running client: a thread until `shutdown` is set.
 pub struct GpsdClient {
-    pub status: Arc<GpsdStatus>,
     thread: Option<JoinHandle<()>>,
     shutdown: Arc<AtomicBool>,
 }
@@ -157,14 +148,12 @@ pub struct GpsdClient {
 impl GpsdClient {
     /// Starts the client thread feeding `clock`.
     pub fn spawn(params: GpsdParams, clock: Arc<Mutex<ClockModel>>) -> std::io::Result<Self> {
-        let status = Arc::new(GpsdStatus::default());
         let shutdown = Arc::new(AtomicBool::new(false));
-        let (st, sd) = (status.clone(), shutdown.clone());
+        let sd = shutdown.clone();
         let thread = std::thread::Builder::new()
             .name("gpsd".into())
-            .spawn(move || client_loop(params, &clock, &st, &sd))?;
+            .spawn(move || client_loop(params, &clock, &sd))?;
         Ok(Self {
-            status,
             thread: Some(thread),
             shutdown,
         })
@@ -202,15 +191,10 @@ fn sleep_unless(shutdown: &AtomicBool, d: Duration) {
     }
 }
 
-fn client_loop(
-    params: GpsdParams,
-    clock: &Mutex<ClockModel>,
-    status: &GpsdStatus,
-    shutdown: &AtomicBool,
-) {
+fn client_loop(params: GpsdParams, clock: &Mutex<ClockModel>, shutdown: &AtomicBool) {
     let mut backoff = params.reconnect_min;
     while !shutdown.load(Ordering::Relaxed) {
-        match session(params.addr, clock, status, shutdown) {
+        match session(params.addr, clock, shutdown) {
             Ok(got_data) => {
                 if got_data {
                     backoff = params.reconnect_min;
@@ -221,7 +205,6 @@ fn client_loop(
                 tracing::warn!(gpsd = %params.addr, error = %e, retry_s = backoff.as_secs_f64(), "gpsd unreachable");
             }
         }
-        status.connected.store(false, Ordering::Relaxed);
         sleep_unless(shutdown, backoff);
         backoff = (backoff * 2).min(params.reconnect_max);
     }
@@ -231,14 +214,11 @@ fn client_loop(
 fn session(
     addr: SocketAddr,
     clock: &Mutex<ClockModel>,
-    status: &GpsdStatus,
     shutdown: &AtomicBool,
 ) -> std::io::Result<bool> {
     let mut stream = TcpStream::connect_timeout(&addr, Duration::from_secs(2))?;
     stream.set_read_timeout(Some(POLL))?;
     stream.write_all(WATCH.as_bytes())?;
-    status.connected.store(true, Ordering::Relaxed);
-    status.connects.fetch_add(1, Ordering::Relaxed);
     tracing::info!(gpsd = %addr, "connected to gpsd");
     let mut reader = BufReader::new(stream);
     let mut line = String::new();
@@ -255,10 +235,7 @@ fn session(
                         }
                     }
                     Ok(None) => {}
-                    Err(e) => {
-                        status.bad_lines.fetch_add(1, Ordering::Relaxed);
-                        tracing::debug!(error = %e, "gpsd line skipped");
-                    }
+                    Err(e) => tracing::debug!(error = %e, "gpsd line skipped"),
                 }
                 line.clear();
             }
