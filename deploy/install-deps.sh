@@ -6,6 +6,7 @@
 #             the C paths are built, slower)
 #   clang, libclang-dev   bindgen for the V4L2 capture back-end (`v4l`)
 #   gpsd, gpsd-clients    a real gpsd and `gpsfake` for the GPS clock tests
+#   fonts-dejavu-core     DejaVu Sans, the text of the score plot (`score --plot`)
 #   rustfmt, clippy   toolchain components used by `make test`
 #   ONNX Runtime      libonnxruntime.so from the PyPI wheel (onnxruntime
 #             1.31.1, the API `ort` 2.0.0-rc.15 targets) into
@@ -45,6 +46,7 @@ if command -v apt-get >/dev/null 2>&1; then
   apt_install nasm || say "nasm not installed: OpenH264 builds without its assembly"
   apt_install clang libclang-dev || say "clang/libclang-dev not installed: the V4L2 back-end will not build"
   apt_install gpsd gpsd-clients || say "gpsd/gpsd-clients not installed: the gpsfake test will fail"
+  apt_install fonts-dejavu-core || say "fonts-dejavu-core not installed: the score plot and its tests will fail (or set DECKWATCH_FONT)"
 fi
 
 if command -v rustup >/dev/null 2>&1; then

@@ -1,7 +1,14 @@
-//! End to end on loopback: `t07` rendered on cameras 4 (N) and 6 (S),
-//! which look at the same stretch of deck from the two shoulders, replayed
-//! by two real `deckwatch-node` processes, over real Zenoh, into a real
-//! `deckwatch-aggregator`; the fused output scored against the truth.
+//! End to end on loopback: a Table 5.1 scenario rendered on some cameras,
+//! each replayed at full speed by its own real `deckwatch-node` process,
+//! over real Zenoh, into a real `deckwatch-aggregator`; the fused output
+//! scored against the truth, and the aggregator's fused Zenoh outputs
+//! received by a subscriber here.
+//!
+//! In CI: `t07` on cameras 4 (N) and 6 (S), which look at the same stretch
+//! of deck from the two shoulders — the chain works and its outputs agree.
+//! On demand (`--ignored`, minutes): the accuracy bars on those two, on
+//! all 16 cameras of `t07`, and on `t09` (two trucks passing) on the two
+//! camera pairs at the middle of the bridge (X = 42 and 58 m).
 
 #![allow(clippy::unwrap_used)]
 
@@ -9,8 +16,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use deckwatch_aggregator::parquet::read_fused_parquet;
 use deckwatch_aggregator::score::{score, ScoreParams};
 use deckwatch_proto::fused::read_fused;
+use deckwatch_proto::message::{
+    fused_tires_key, fused_vehicles_key, FusedTiresMessage, PassageMessage,
+};
 use deckwatch_proto::stream::RecordedStream;
 use deckwatch_proto::truth::read_truth;
 
@@ -71,13 +82,19 @@ fn wait(c: &mut Kill, limit: Duration) -> std::process::ExitStatus {
 
 /// Renders, replays and aggregates; returns what came out.
 fn run_t07_cameras_4_and_6() -> Outcome {
+    run_chain("t07", &[4, 6], None)
+}
+
+/// `scenario` on `cameras` through the chain; the score's coverage counts
+/// the truth frames with the vehicle wholly in `covered_x`.
+fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> Outcome {
     let node = workspace_binary("deckwatch-node", "deckwatch-node");
     let aggregator = workspace_binary("deckwatch-aggregator", "deckwatch-aggregator");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("render");
     let job = deckwatch_sim::record::RenderJob {
-        scenario: deckwatch_sim::scenario::Scenario::preset("t07").unwrap(),
-        cameras: vec![4, 6],
+        scenario: deckwatch_sim::scenario::Scenario::preset(scenario).unwrap(),
+        cameras: cameras.to_vec(),
         seed: 1,
         sway_deg: deckwatch_sim::scene::DEFAULT_SWAY_DEG,
         width: 1280,
@@ -89,7 +106,10 @@ fn run_t07_cameras_4_and_6() -> Outcome {
         threads: 2,
     };
     deckwatch_sim::record::render_job(&job, &|| {}).unwrap();
-    let streams: Vec<PathBuf> = ["cam04", "cam06"].iter().map(|c| out.join(c)).collect();
+    let streams: Vec<PathBuf> = cameras
+        .iter()
+        .map(|c| out.join(format!("cam{c:02}")))
+        .collect();
     let cams: Vec<_> = streams
         .iter()
         .map(|s| RecordedStream::open(s).unwrap().camera)
@@ -102,13 +122,36 @@ fn run_t07_cameras_4_and_6() -> Outcome {
     std::fs::write(
         &agg_cfg,
         format!(
-            "[aggregator]\nbridge = \"{bridge}\"\ncameras = [\"{}\", \"{}\"]\nout = \"{}\"\n[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n[log]\nformat = \"json\"\n",
-            cams[0].camera,
-            cams[1].camera,
+            "[aggregator]\nbridge = \"{bridge}\"\ncameras = [{}]\nout = \"{}\"\n[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n[log]\nformat = \"json\"\n",
+            cams.iter()
+                .map(|c| format!("\"{}\"", c.camera))
+                .collect::<Vec<_>>()
+                .join(", "),
             agg_out.display()
         ),
     )
     .unwrap();
+    // A subscriber to the aggregator's fused outputs, as a digital twin
+    // would be: it connects to the aggregator like the nodes.
+    let sub_cfg = {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("mode", "\"peer\"").unwrap();
+        c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+            .unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        c
+    };
+    use zenoh::Wait;
+    let session = zenoh::open(sub_cfg).wait().unwrap();
+    let fused_tires = session
+        .declare_subscriber(fused_tires_key(&bridge))
+        .wait()
+        .unwrap();
+    let fused_vehicles = session
+        .declare_subscriber(fused_vehicles_key(&bridge))
+        .wait()
+        .unwrap();
     let check = Command::new(&aggregator)
         .arg("check-config")
         .arg(&agg_cfg)
@@ -119,12 +162,14 @@ fn run_t07_cameras_4_and_6() -> Outcome {
         "{}",
         String::from_utf8_lossy(&check.stderr)
     );
+    // The log goes to a file: a pipe read only at the end could fill up.
+    let agg_log = dir.path().join("aggregator.log");
     let mut agg = Kill(
         Command::new(&aggregator)
             .args(["run", "--config"])
             .arg(&agg_cfg)
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
+            .stderr(std::fs::File::create(&agg_log).unwrap())
             .spawn()
             .unwrap(),
     );
@@ -171,17 +216,57 @@ fn run_t07_cameras_4_and_6() -> Outcome {
         .unwrap()
         .success());
     let st = wait(&mut agg, Duration::from_secs(30));
-    let mut log = String::new();
-    if let Some(mut e) = agg.0.stderr.take() {
-        use std::io::Read;
-        let _ = e.read_to_string(&mut log);
-    }
+    let log = std::fs::read_to_string(&agg_log).unwrap();
     assert!(st.success(), "aggregator: {st}\n{log}");
 
     let truth = read_truth(&out.join("truth.csv")).unwrap();
     let fused = read_fused(&agg_out.join("tires.csv")).unwrap();
     let passages = std::fs::read_to_string(agg_out.join("passages.csv")).unwrap();
-    let s = score(&truth, &fused, &ScoreParams::default());
+    let published = Published {
+        tires: fused_tires
+            .drain()
+            .map(|s| {
+                FusedTiresMessage::decode(s.key_expr().as_str(), &s.payload().to_bytes()).unwrap()
+            })
+            .collect(),
+        vehicles: fused_vehicles
+            .drain()
+            .map(|s| {
+                PassageMessage::decode(s.key_expr().as_str(), &s.payload().to_bytes()).unwrap()
+            })
+            .collect(),
+    };
+    drop((fused_tires, fused_vehicles));
+    session.close().wait().unwrap();
+    // Every passage's own files hold what tires.csv holds for it.
+    for m in &published.vehicles {
+        let stem = agg_out
+            .join("passages")
+            .join(format!("vehicle-{}", m.vehicle));
+        let own = read_fused_parquet(&stem.with_extension("parquet")).unwrap();
+        let mine: Vec<_> = fused
+            .iter()
+            .filter(|r| r.vehicle == m.vehicle)
+            .cloned()
+            .collect();
+        assert_eq!(
+            own, mine,
+            "vehicle {}: parquet against tires.csv",
+            m.vehicle
+        );
+        let twelve = agg_out
+            .join("passages")
+            .join(format!("vehicle-{}-12.csv", m.vehicle));
+        assert_eq!(twelve.is_file(), m.axles == 3, "{}", twelve.display());
+    }
+    let s = score(
+        &truth,
+        &fused,
+        &ScoreParams {
+            covered_x,
+            ..ScoreParams::default()
+        },
+    );
     eprintln!("{}\n{passages}", s.table());
     if std::env::var_os("DECKWATCH_E2E_KEEP").is_some() {
         // Diagnostic: keep the streams, configs and outputs.
@@ -190,21 +275,29 @@ fn run_t07_cameras_4_and_6() -> Outcome {
     Outcome {
         fused: fused.len(),
         passages: passages.lines().count() - 1,
+        published,
         score: s,
         log,
     }
 }
 
+struct Published {
+    tires: Vec<FusedTiresMessage>,
+    vehicles: Vec<PassageMessage>,
+}
+
 struct Outcome {
     fused: usize,
     passages: usize,
+    published: Published,
     score: deckwatch_aggregator::score::Score,
     log: String,
 }
 
 /// The chain works: every process exits cleanly, the aggregator's messages
-/// were all decoded and none was late, its passages are in `tires.csv`,
-/// and the truck is among them.
+/// were all decoded and none was late, its passages are in `tires.csv`
+/// and were published on `fused/tires` and `fused/vehicles` (the same
+/// points), and the truck is among them.
 #[test]
 fn t07_cameras_4_and_6_reach_the_aggregator_and_are_written() {
     let o = run_t07_cameras_4_and_6();
@@ -226,22 +319,57 @@ fn t07_cameras_4_and_6_reach_the_aggregator_and_are_written() {
     );
     assert_eq!(o.score.truth_vehicles, 1);
     assert!(o.score.scored_frames > 50, "{}", o.score.table());
+    let p = &o.published;
+    assert_eq!(p.vehicles.len(), o.passages, "one passage record each");
+    let points: usize = p.tires.iter().map(|m| m.points.len()).sum();
+    assert_eq!(points, o.fused, "the published points are the written ones");
+    let truck = p
+        .vehicles
+        .iter()
+        .max_by_key(|m| m.points)
+        .expect("a passage");
+    assert_eq!(truck.direction, "E", "{truck:?}");
+    assert!(
+        (truck.speed_m_s - 80.0 / 3.6).abs() < 1.0,
+        "80 km/h: {truck:?}"
+    );
+    assert_eq!(truck.cameras, ["cam04", "cam06"]);
 }
 
-/// The end-to-end bars (one vehicle, no identity switch, per-frame maximum
-/// tire error ≤ 10 cm, p95 ≤ 5 cm). Not met yet: the perception's contact
-/// points are not good enough (see node/README.md), so this runs on demand.
+/// The end-to-end bars: exactly the right number of vehicles, no
+/// identity switch, coverage ≥ 98 % of the frames with a truck wholly on
+/// the covered deck, per-frame maximum tire error ≤ 10 cm max and ≤ 5 cm
+/// p95.
+fn assert_bars(o: &Outcome, vehicles: usize) {
+    let s = &o.score;
+    let t = s.table();
+    assert_eq!(s.truth_vehicles, vehicles, "{t}");
+    assert_eq!(s.output_vehicles, vehicles, "one vehicle per truck\n{t}");
+    assert_eq!(s.identity_switches, 0, "{t}");
+    assert!(s.coverage >= 0.98, "coverage\n{t}");
+    assert!(s.max_m <= 0.10 && s.p95_m <= 0.05, "errors\n{t}");
+}
+
+// Not met yet: the perception's contact points are not good enough (see
+// node/README.md and aggregator/README.md), so these run on demand.
+
 #[test]
 #[ignore = "the end-to-end accuracy bars are not met yet; run with --ignored"]
 fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
-    let o = run_t07_cameras_4_and_6();
-    let s = &o.score;
-    assert_eq!(
-        s.output_vehicles,
-        1,
-        "one truck, one vehicle\n{}",
-        s.table()
-    );
-    assert_eq!(s.identity_switches, 0);
-    assert!(s.max_m <= 0.10 && s.p95_m <= 0.05, "{}", s.table());
+    assert_bars(&run_t07_cameras_4_and_6(), 1);
+}
+
+#[test]
+#[ignore = "minutes, and the end-to-end accuracy bars are not met yet; run with --ignored"]
+fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
+    let all: Vec<u32> = (0..16).collect();
+    assert_bars(&run_chain("t07", &all, Some((0.0, 122.0))), 1);
+}
+
+/// The two pairs at X = 42 and 58 m look east over about X 45–90 m; the
+/// trucks pass each other there.
+#[test]
+#[ignore = "minutes, and the end-to-end accuracy bars are not met yet; run with --ignored"]
+fn t09_on_the_middle_pairs_meets_the_end_to_end_bars() {
+    assert_bars(&run_chain("t09", &[5, 7, 8, 10], Some((46.0, 88.0))), 2);
 }

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::align::AlignParams;
 use crate::merge::MergeParams;
+use crate::smooth::SmoothParams;
 
 pub use deckwatch_proto::config::ConfigError;
 
@@ -72,6 +73,39 @@ impl Default for MergeSection {
     }
 }
 
+/// `[smooth]`: the RTS smoothing of each completed passage
+/// ([`crate::smooth`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SmoothSection {
+    /// Off: the fused points are written as they are.
+    pub enabled: bool,
+    /// White-acceleration spectral density (m²/s³).
+    pub accel_psd: f64,
+    /// Longer gaps in a tire's points are not bridged (s).
+    pub max_gap_s: f64,
+    /// Outlier gate on the innovation's squared Mahalanobis distance.
+    pub gate_chi2: f64,
+    /// This many outliers in a row restart the filter.
+    pub reset_after: usize,
+    /// 1σ of the initial velocity about the vehicle's mean (m/s).
+    pub velocity_sigma_m_s: f64,
+}
+
+impl Default for SmoothSection {
+    fn default() -> Self {
+        let p = SmoothParams::default();
+        Self {
+            enabled: true,
+            accel_psd: p.accel_psd,
+            max_gap_s: p.max_gap_ns as f64 * 1e-9,
+            gate_chi2: p.gate_chi2,
+            reset_after: p.reset_after,
+            velocity_sigma_m_s: p.velocity_sigma,
+        }
+    }
+}
+
 /// `[log]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -99,6 +133,8 @@ pub struct AggregatorConfig {
     pub align: AlignSection,
     #[serde(default)]
     pub merge: MergeSection,
+    #[serde(default)]
+    pub smooth: SmoothSection,
     #[serde(default)]
     pub zenoh: Link,
     #[serde(default)]
@@ -153,6 +189,10 @@ impl AggregatorConfig {
             ("merge.slot_gate_m", self.merge.slot_gate_m),
             ("merge.period_s", self.merge.period_s),
             ("merge.idle_s", self.merge.idle_s),
+            ("smooth.accel_psd", self.smooth.accel_psd),
+            ("smooth.max_gap_s", self.smooth.max_gap_s),
+            ("smooth.gate_chi2", self.smooth.gate_chi2),
+            ("smooth.velocity_sigma_m_s", self.smooth.velocity_sigma_m_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(key, format!("{v} is not a non-negative number"));
@@ -191,6 +231,13 @@ impl AggregatorConfig {
             period_ns: (self.merge.period_s * 1e9).round() as i64,
             idle_ns: (self.merge.idle_s * 1e9) as i64,
             min_slot_hits: self.merge.min_slot_hits,
+            smooth: self.smooth.enabled.then(|| SmoothParams {
+                accel_psd: self.smooth.accel_psd,
+                max_gap_ns: (self.smooth.max_gap_s * 1e9) as i64,
+                gate_chi2: self.smooth.gate_chi2,
+                reset_after: self.smooth.reset_after.max(1),
+                velocity_sigma: self.smooth.velocity_sigma_m_s,
+            }),
         }
     }
 }

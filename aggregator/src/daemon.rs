@@ -4,9 +4,22 @@
 //! with its arrival time, to one worker thread, which decodes it (bytes
 //! that are not a message, or of another major version, are counted and
 //! logged with their key, never fatal), aligns it by event time, merges it,
-//! and appends each completed passage to `tires.csv` and `passages.csv`
-//! in the output directory. On shutdown what is still buffered is
-//! released and written before [`run`] returns: nothing accepted is lost.
+//! and hands each completed passage to the outputs:
+//!
+//! | where | what |
+//! |---|---|
+//! | `<out>/tires.csv` | the fused long table, every passage appended |
+//! | `<out>/passages.csv` | one line per passage: class, direction, lanes, times, speed, axles |
+//! | `<out>/passages.jsonl` | the same with the speed profile: one [`PassageMessage`] per line |
+//! | `<out>/passages/vehicle-<id>.parquet` | the passage's long table as Parquet |
+//! | `<out>/passages/vehicle-<id>-12.csv` | tri-axle vehicles: the thesis's 12 columns, one row per output period from `entry_ns` |
+//! | `deckwatch/<bridge>/fused/tires` | [`FusedTiresMessage`]s (the passage's points, in parts) |
+//! | `deckwatch/<bridge>/fused/vehicles` | the [`PassageMessage`], after its points |
+//!
+//! Files are flushed passage by passage (the per-passage files are written
+//! whole, under a temporary name, then renamed). On shutdown what is still
+//! buffered is released and written before [`run`] returns: nothing
+//! accepted is lost.
 
 use std::future::Future;
 use std::io::Write;
@@ -16,9 +29,16 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context, Result};
-use deckwatch_proto::fused::FusedWriter;
-use deckwatch_proto::message::{all_tires_key, TiresMessage};
+use deckwatch_proto::fused::{twelve_from_fused, FusedWriter};
+use deckwatch_proto::message::{
+    all_tires_key, fused_tires_key, fused_vehicles_key, FusedPoint, FusedTiresMessage,
+    PassageMessage, TiresMessage,
+};
 use deckwatch_proto::transport::zenoh_config;
+use deckwatch_proto::truth::write_twelve;
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
 
 use crate::align::{Aligner, Event};
 use crate::config::AggregatorConfig;
@@ -32,43 +52,140 @@ pub struct Report {
     pub late_messages: u64,
     pub passages: u64,
     pub records: u64,
+    /// Fused messages published (points parts and passage records).
+    pub published: u64,
 }
 
-/// The passages table: one line per completed passage.
-pub const PASSAGES_HEADER: &str = "vehicle,class,first_ns,last_ns,vx_m_s,vy_m_s,records";
+/// The passages table: one line per completed passage (lists inside a
+/// cell are separated by `;`).
+pub const PASSAGES_HEADER: &str = "vehicle,class,direction,lane_entry,lane_exit,entry_ns,exit_ns,\
+speed_m_s,axles,axle_spacing_m,cameras,points";
+
+fn passage_line(m: &PassageMessage) -> String {
+    let spacing: Vec<String> = m.axle_spacing_m.iter().map(|d| format!("{d:.3}")).collect();
+    format!(
+        "{},{},{},{},{},{},{},{:.3},{},{},{},{}",
+        m.vehicle,
+        m.class,
+        m.direction,
+        m.lane_entry,
+        m.lane_exit,
+        m.entry_ns,
+        m.exit_ns,
+        m.speed_m_s,
+        m.axles,
+        spacing.join(";"),
+        m.cameras.join(";"),
+        m.points
+    )
+}
+
+/// Appending, flushed text file.
+struct Appender {
+    path: std::path::PathBuf,
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+impl Appender {
+    fn create(path: std::path::PathBuf, header: Option<&str>) -> Result<Self> {
+        let file =
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        let mut a = Self {
+            path,
+            file: std::io::BufWriter::new(file),
+        };
+        if let Some(h) = header {
+            a.line(h)?;
+        }
+        Ok(a)
+    }
+
+    fn line(&mut self, text: &str) -> Result<()> {
+        writeln!(self.file, "{text}")
+            .and_then(|()| self.file.flush())
+            .with_context(|| format!("writing {}", self.path.display()))
+    }
+}
+
+struct Publishers {
+    tires: zenoh::pubsub::Publisher<'static>,
+    vehicles: zenoh::pubsub::Publisher<'static>,
+}
 
 struct Outputs {
+    bridge: String,
+    dir: std::path::PathBuf,
+    period_ns: i64,
     tires: FusedWriter,
-    passages: std::io::BufWriter<std::fs::File>,
+    passages: Appender,
+    jsonl: Appender,
+    publishers: Publishers,
     report: Report,
 }
 
 impl Outputs {
     fn write(&mut self, done: Vec<Passage>) -> Result<()> {
         for p in done {
+            let m = p.summary(&self.bridge);
             self.tires.append(&p.records)?;
-            writeln!(
-                self.passages,
-                "{},{},{},{},{:.3},{:.3},{}",
-                p.vehicle,
-                p.class,
-                p.first_ns,
-                p.last_ns,
-                p.velocity[0],
-                p.velocity[1],
-                p.records.len()
-            )?;
-            self.passages.flush()?;
+            self.passages.line(&passage_line(&m))?;
+            self.jsonl.line(&serde_json::to_string(&m)?)?;
+            let stem = self.dir.join(format!("vehicle-{}", p.vehicle));
+            crate::parquet::write_fused_parquet(&stem.with_extension("parquet"), &p.records)?;
+            if m.axles == 3 {
+                let (_, rows) = twelve_from_fused(&p.records, p.vehicle, self.period_ns);
+                let path = self.dir.join(format!("vehicle-{}-12.csv", p.vehicle));
+                let tmp = path.with_extension("csv.tmp");
+                write_twelve(&tmp, &rows)?;
+                std::fs::rename(&tmp, &path)
+                    .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+            }
+            self.publish(&p, &m)?;
             tracing::info!(
                 vehicle = p.vehicle,
                 class = %p.class,
-                speed_m_s = format_args!("{:.2}", p.velocity[0].hypot(p.velocity[1])),
-                records = p.records.len(),
+                direction = %m.direction,
+                lane = %m.lane_entry,
+                speed_m_s = format_args!("{:.2}", m.speed_m_s),
+                axles = m.axles,
+                points = p.records.len(),
                 "passage"
             );
             self.report.passages += 1;
             self.report.records += p.records.len() as u64;
         }
+        Ok(())
+    }
+
+    fn publish(&mut self, p: &Passage, m: &PassageMessage) -> Result<()> {
+        let points: Vec<FusedPoint> = p
+            .records
+            .iter()
+            .map(|r| FusedPoint {
+                time_ns: r.time_ns,
+                axle: r.axle,
+                side: r.side,
+                x: r.x,
+                y: r.y,
+                sigma_x: r.sigma_x,
+                sigma_y: r.sigma_y,
+            })
+            .collect();
+        let zerr = |e: zenoh::Error| anyhow!("publishing vehicle {}: {e}", p.vehicle);
+        for part in FusedTiresMessage::split(&self.bridge, p.vehicle, &p.class, &points) {
+            self.publishers
+                .tires
+                .put(part.encode())
+                .wait()
+                .map_err(zerr)?;
+            self.report.published += 1;
+        }
+        self.publishers
+            .vehicles
+            .put(m.encode())
+            .wait()
+            .map_err(zerr)?;
+        self.report.published += 1;
         Ok(())
     }
 }
@@ -79,24 +196,42 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<Report> {
     let out = &cfg.aggregator.out;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let dir = out.join("passages");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let tires = FusedWriter::create(&out.join("tires.csv"))?;
-    let passages_path = out.join("passages.csv");
-    let mut passages = std::io::BufWriter::new(
-        std::fs::File::create(&passages_path)
-            .with_context(|| format!("creating {}", passages_path.display()))?,
-    );
-    writeln!(passages, "{PASSAGES_HEADER}")?;
-    let mut outputs = Outputs {
-        tires,
-        passages,
-        report: Report::default(),
-    };
+    let passages = Appender::create(out.join("passages.csv"), Some(PASSAGES_HEADER))?;
+    let jsonl = Appender::create(out.join("passages.jsonl"), None)?;
 
     let session = zenoh::open(zenoh_config(&cfg.zenoh)?)
         .await
         .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
-    let key = all_tires_key(&cfg.aggregator.bridge);
+    let bridge = &cfg.aggregator.bridge;
+    let publisher = |key: String| {
+        let session = session.clone();
+        async move {
+            session
+                .declare_publisher(key.clone())
+                .encoding(Encoding::APPLICATION_JSON)
+                .congestion_control(CongestionControl::Block)
+                .await
+                .map_err(|e| anyhow!("declaring the publisher {key}: {e}"))
+        }
+    };
+    let publishers = Publishers {
+        tires: publisher(fused_tires_key(bridge)).await?,
+        vehicles: publisher(fused_vehicles_key(bridge)).await?,
+    };
+    let mut outputs = Outputs {
+        bridge: bridge.clone(),
+        dir,
+        period_ns: cfg.merge_params().period_ns,
+        tires,
+        passages,
+        jsonl,
+        publishers,
+        report: Report::default(),
+    };
+    let key = all_tires_key(bridge);
     let (tx, rx) = mpsc::channel::<(String, Vec<u8>, Instant)>();
     let subscriber = session
         .declare_subscriber(key.clone())

@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use deckwatch_aggregator::config::AggregatorConfig;
 use deckwatch_aggregator::daemon;
+use deckwatch_aggregator::plot::{plot_score, run_name};
 use deckwatch_aggregator::score::{score, ScoreParams};
 use deckwatch_proto::fused::read_fused;
 use deckwatch_proto::truth::read_truth;
@@ -43,6 +44,9 @@ enum Command {
         /// Also write the score as JSON here (`-`: stdout, after the table).
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Also draw the per-frame max error against vehicle X (thesis Fig. 5.9) as a PNG.
+        #[arg(long, value_name = "PNG")]
+        plot: Option<PathBuf>,
     },
 }
 
@@ -103,6 +107,7 @@ fn run(cli: Cli) -> Result<()> {
             output,
             covered_x,
             json,
+            plot,
         } => {
             let gt = read_truth(&truth)?;
             let out = read_fused(&output)?;
@@ -120,6 +125,9 @@ fn run(cli: Cli) -> Result<()> {
                     std::fs::write(&path, text)
                         .with_context(|| format!("writing {}", path.display()))?;
                 }
+            }
+            if let Some(path) = plot {
+                plot_score(&s, &run_name(&truth), &path)?;
             }
             Ok(())
         }

@@ -26,13 +26,19 @@
 //!   observation, carried to a common time — are clustered along the
 //!   direction of travel, front first.
 //! - A vehicle not observed for `idle_ns` has left: its passage is
-//!   complete and returned by [`Merger::poll`].
+//!   complete and returned by [`Merger::poll`], each tire's series
+//!   smoothed ([`crate::smooth`]), with its summary
+//!   ([`Passage::summary`]: direction, lanes, speed profile, axles).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 use deckwatch_proto::fused::FusedRecord;
-use deckwatch_proto::message::TiresMessage;
+use deckwatch_proto::message::{
+    PassageMessage, SpeedSample, TiresMessage, PASSAGE_FORMAT, PASSAGE_VERSION,
+};
 use deckwatch_proto::Side;
+
+use crate::smooth::{smooth_passage, SmoothParams};
 
 /// Tires further apart than this along the vehicle are on different axles
 /// (the closest axles of a tandem are about 1.3 m apart).
@@ -61,6 +67,9 @@ pub struct MergeParams {
     /// Slots seen fewer times than this are dropped from the passage
     /// (false tire detections).
     pub min_slot_hits: usize,
+    /// Smoothing of completed passages; `None`: the fused points as they
+    /// are.
+    pub smooth: Option<SmoothParams>,
 }
 
 impl Default for MergeParams {
@@ -71,6 +80,7 @@ impl Default for MergeParams {
             period_ns: 33_333_333,
             idle_ns: 2_000_000_000,
             min_slot_hits: 3,
+            smooth: Some(SmoothParams::default()),
         }
     }
 }
@@ -102,6 +112,7 @@ struct Slot {
 struct Vehicle {
     id: u64,
     classes: BTreeMap<String, usize>,
+    cameras: BTreeSet<String>,
     slots: Vec<Slot>,
     /// Velocity estimate (m/s) with its weight sum, forgotten with a time
     /// constant of [`VELOCITY_MEMORY_S`] (vehicles change lanes and speed).
@@ -236,6 +247,7 @@ impl Vehicle {
         for (c, n) in other.classes {
             *self.classes.entry(c).or_default() += n;
         }
+        self.cameras.extend(other.cameras);
         let total = self.v_weight + other.v_weight;
         if total > 0.0 {
             for i in 0..2 {
@@ -398,7 +410,138 @@ pub struct Passage {
     pub velocity: [f64; 2],
     pub first_ns: i64,
     pub last_ns: i64,
+    /// The fused (and, by default, smoothed) tire points, in time order.
     pub records: Vec<FusedRecord>,
+    /// The vehicle's velocity per output time (smoothed: mean over its
+    /// tires; otherwise empty).
+    pub velocities: Vec<(i64, [f64; 2])>,
+    /// Cameras whose observations went into it.
+    pub cameras: Vec<String>,
+}
+
+/// A vehicle astride the centre line within this (m) is in lane `C`.
+const CENTRE_LANE_HALF_WIDTH_M: f64 = 1.0;
+
+/// Entry and exit lanes are taken over this span of the passage's start
+/// and end (ns).
+const LANE_SPAN_NS: i64 = 500_000_000;
+
+/// The speed profile's sampling (ns).
+const SPEED_STEP_NS: i64 = 500_000_000;
+
+impl Passage {
+    /// Axles written (highest axle index + 1).
+    pub fn axles(&self) -> u32 {
+        self.records.iter().map(|r| r.axle + 1).max().unwrap_or(0)
+    }
+
+    /// Mean distance from each axle to the next (m): over the times both
+    /// have a point on the same side.
+    pub fn axle_spacing(&self) -> Vec<f64> {
+        let mut at: BTreeMap<(i64, Side), BTreeMap<u32, (f64, f64)>> = BTreeMap::new();
+        for r in &self.records {
+            at.entry((r.time_ns, r.side))
+                .or_default()
+                .insert(r.axle, (r.x, r.y));
+        }
+        (1..self.axles())
+            .map(|a| {
+                let (mut sum, mut n) = (0.0, 0usize);
+                for axles in at.values() {
+                    if let (Some(p), Some(q)) = (axles.get(&(a - 1)), axles.get(&a)) {
+                        sum += (p.0 - q.0).hypot(p.1 - q.1);
+                        n += 1;
+                    }
+                }
+                if n == 0 {
+                    f64::NAN
+                } else {
+                    sum / n as f64
+                }
+            })
+            .collect()
+    }
+
+    /// The vehicle's mean Y over `[from, to]`: axle centres where both of
+    /// an axle's tires are there, otherwise the mean of the tires seen.
+    fn centre_y(&self, from: i64, to: i64) -> Option<f64> {
+        let mut by: BTreeMap<(i64, u32), [Option<f64>; 2]> = BTreeMap::new();
+        for r in self
+            .records
+            .iter()
+            .filter(|r| (from..=to).contains(&r.time_ns))
+        {
+            by.entry((r.time_ns, r.axle)).or_default()[usize::from(r.side == Side::S)] = Some(r.y);
+        }
+        let centres: Vec<f64> = by
+            .values()
+            .filter_map(|s| Some((s[0]? + s[1]?) / 2.0))
+            .collect();
+        let ys: Vec<f64> = if centres.is_empty() {
+            by.values().flatten().flatten().copied().collect()
+        } else {
+            centres
+        };
+        (!ys.is_empty()).then(|| ys.iter().sum::<f64>() / ys.len() as f64)
+    }
+
+    /// The passage record published on `fused/vehicles`.
+    pub fn summary(&self, bridge: &str) -> PassageMessage {
+        let entry = self.records.first().map_or(self.first_ns, |r| r.time_ns);
+        let exit = self.records.last().map_or(self.last_ns, |r| r.time_ns);
+        let lane = |y: f64| {
+            if y.abs() <= CENTRE_LANE_HALF_WIDTH_M {
+                "C"
+            } else if y > 0.0 {
+                "N"
+            } else {
+                "S"
+            }
+        };
+        let y_entry = self
+            .centre_y(entry, entry + LANE_SPAN_NS)
+            .unwrap_or(f64::NAN);
+        let y_exit = self.centre_y(exit - LANE_SPAN_NS, exit).unwrap_or(f64::NAN);
+        let speeds: Vec<(i64, f64)> = if self.velocities.is_empty() {
+            vec![(entry, self.velocity[0].hypot(self.velocity[1]))]
+        } else {
+            self.velocities
+                .iter()
+                .map(|(t, v)| (*t, v[0].hypot(v[1])))
+                .collect()
+        };
+        let mut profile = Vec::new();
+        let mut next = i64::MIN;
+        for &(t, s) in &speeds {
+            if t >= next {
+                profile.push(SpeedSample {
+                    time_ns: t,
+                    speed_m_s: s,
+                });
+                next = t + SPEED_STEP_NS;
+            }
+        }
+        PassageMessage {
+            format: PASSAGE_FORMAT.into(),
+            version: PASSAGE_VERSION.to_string(),
+            bridge: bridge.into(),
+            vehicle: self.vehicle,
+            class: self.class.clone(),
+            direction: if self.velocity[0] >= 0.0 { "E" } else { "W" }.into(),
+            lane_entry: lane(y_entry).into(),
+            lane_exit: lane(y_exit).into(),
+            y_entry_m: y_entry,
+            y_exit_m: y_exit,
+            entry_ns: entry,
+            exit_ns: exit,
+            speed_m_s: speeds.iter().map(|s| s.1).sum::<f64>() / speeds.len().max(1) as f64,
+            speed_profile: profile,
+            axles: self.axles(),
+            axle_spacing_m: self.axle_spacing(),
+            cameras: self.cameras.clone(),
+            points: self.records.len() as u64,
+        }
+    }
 }
 
 /// The merge. See the module docs.
@@ -469,6 +612,7 @@ impl Merger {
                             self.vehicles.push(Vehicle {
                                 id,
                                 classes: BTreeMap::new(),
+                                cameras: BTreeSet::new(),
                                 slots: Vec::new(),
                                 v: [0.0; 2],
                                 v_weight: 0.0,
@@ -487,6 +631,9 @@ impl Merger {
                 continue;
             };
             *veh.classes.entry(v.class.clone()).or_default() += 1;
+            if !veh.cameras.contains(&msg.camera) {
+                veh.cameras.insert(msg.camera.clone());
+            }
             for (side, p) in tires {
                 veh.observe(side, p, &self.params);
             }
@@ -545,13 +692,23 @@ impl Merger {
 
     fn passage(&mut self, v: Vehicle) -> Passage {
         self.bindings.retain(|_, id| *id != v.id);
+        let fused = v.records(&self.params);
+        let (records, velocities) = match &self.params.smooth {
+            Some(sp) => {
+                let s = smooth_passage(&fused, v.v, self.params.period_ns, sp);
+                (s.records, s.velocity)
+            }
+            None => (fused, Vec::new()),
+        };
         Passage {
             vehicle: v.id,
             class: v.class(),
             velocity: v.v,
             first_ns: self.first_seen.remove(&v.id).unwrap_or(v.last_ns),
             last_ns: v.last_ns,
-            records: v.records(&self.params),
+            records,
+            velocities,
+            cameras: v.cameras.into_iter().collect(),
         }
     }
 }
@@ -686,6 +843,76 @@ mod tests {
         assert_eq!(
             p.records.iter().filter(|r| r.time_ns == 30 * FRAME).count(),
             6
+        );
+        let m = p.summary("b");
+        assert_eq!((m.direction.as_str(), m.axles), ("E", 3));
+        assert_eq!((m.lane_entry.as_str(), m.lane_exit.as_str()), ("S", "S"));
+        assert!((m.y_entry_m + 1.8).abs() < 0.05, "{}", m.y_entry_m);
+        assert!(
+            (m.axle_spacing_m[0] - 3.6).abs() < 0.03,
+            "{:?}",
+            m.axle_spacing_m
+        );
+        assert!(
+            (m.axle_spacing_m[1] - 1.3).abs() < 0.03,
+            "{:?}",
+            m.axle_spacing_m
+        );
+        assert!((m.speed_m_s - 22.0).abs() < 0.2, "{}", m.speed_m_s);
+        assert_eq!(m.speed_profile.len(), 4, "every half second of 2 s");
+        assert_eq!(m.cameras, ["a", "b"]);
+        assert_eq!(m.points as usize, p.records.len());
+    }
+
+    #[test]
+    fn smoothing_fills_a_camera_gap_and_can_be_turned_off() {
+        let run = |smooth: Option<SmoothParams>| {
+            let mut mg = Merger::new(MergeParams {
+                smooth,
+                ..MergeParams::default()
+            });
+            for k in 0..60 {
+                // Frames 30..33 lost.
+                if (30..33).contains(&k) {
+                    continue;
+                }
+                mg.push(&message(
+                    "a",
+                    Side::N,
+                    (0.0, 80.0),
+                    k * FRAME,
+                    &[(1, 10.0, 22.0, -1.8)],
+                    0.02,
+                ));
+            }
+            mg.finish().remove(0)
+        };
+        let raw = run(None);
+        let smooth = run(Some(SmoothParams::default()));
+        let at = |p: &Passage, k: i64| p.records.iter().filter(|r| r.time_ns == k * FRAME).count();
+        assert_eq!(at(&raw, 31), 0);
+        assert_eq!(at(&smooth, 31), 3, "the gap bridged for each N tire");
+        assert!(raw.velocities.is_empty() && !smooth.velocities.is_empty());
+        let err = |p: &Passage| {
+            p.records
+                .iter()
+                .map(|r| {
+                    let truth = tires(10.0, 22.0, -1.8, r.time_ns);
+                    let (_, _, x, y) = truth
+                        .iter()
+                        .find(|(a, s, _, _)| *a == r.axle && *s == r.side)
+                        .copied()
+                        .expect("axle");
+                    (x - r.x).hypot(y - r.y).powi(2)
+                })
+                .sum::<f64>()
+                / p.records.len() as f64
+        };
+        assert!(
+            err(&smooth) < err(&raw) / 4.0,
+            "{} vs {}",
+            err(&smooth),
+            err(&raw)
         );
     }
 

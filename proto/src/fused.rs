@@ -12,6 +12,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::csvio::{self, Fields};
+use crate::truth::{twelve_column, Axle12};
 use crate::{ProtoError, Side};
 
 /// One line of the fused long table.
@@ -108,6 +109,50 @@ pub fn read_fused(path: &Path) -> Result<Vec<FusedRecord>, ProtoError> {
     csvio::read_all(path, &FUSED_HEADER, parse_fused)
 }
 
+/// One vehicle's fused points as the thesis's 12-column table
+/// ([`crate::truth::TWELVE_HEADER`]): one row per `period_ns` from the
+/// vehicle's first point time (returned), `None` where any of the six
+/// tires of axles 0–2 has no point (write with
+/// [`crate::truth::write_twelve`]). Points of other axles are ignored.
+pub fn twelve_from_fused(
+    records: &[FusedRecord],
+    vehicle: u64,
+    period_ns: i64,
+) -> (i64, Vec<Option<Axle12>>) {
+    let mine: Vec<&FusedRecord> = records.iter().filter(|r| r.vehicle == vehicle).collect();
+    let (Some(first), Some(last)) = (
+        mine.iter().map(|r| r.time_ns).min(),
+        mine.iter().map(|r| r.time_ns).max(),
+    ) else {
+        return (0, Vec::new());
+    };
+    let period = period_ns.max(1);
+    let row_of = |t: i64| ((t - first) as f64 / period as f64).round() as usize;
+    let n = row_of(last) + 1;
+    let mut rows: Vec<Option<Axle12>> = vec![None; n];
+    let mut filled = vec![0u8; n];
+    for r in mine {
+        let (Some(col), Some(row)) = (
+            twelve_column(r.axle, r.side),
+            rows.get_mut(row_of(r.time_ns)),
+        ) else {
+            continue;
+        };
+        let v = row.get_or_insert([f64::NAN; 12]);
+        if v[col].is_nan() {
+            filled[row_of(r.time_ns)] += 1;
+        }
+        v[col] = r.x;
+        v[col + 1] = r.y;
+    }
+    for (row, k) in rows.iter_mut().zip(filled) {
+        if k != 6 {
+            *row = None;
+        }
+    }
+    (first, rows)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -137,5 +182,40 @@ mod tests {
         std::fs::write(&p, text.replace(",S,", ",W,")).unwrap();
         let e = read_fused(&p).unwrap_err().to_string();
         assert!(e.contains("tires.csv:2"), "{e}");
+    }
+
+    #[test]
+    fn twelve_columns_from_a_tri_axle_vehicle() {
+        let mut rows = Vec::new();
+        for k in 0..4i64 {
+            for axle in 0..3 {
+                for side in [Side::N, Side::S] {
+                    // Frame 2 misses one tire.
+                    if k == 2 && axle == 1 && side == Side::S {
+                        continue;
+                    }
+                    rows.push(FusedRecord {
+                        time_ns: 1_000 + k * 100,
+                        vehicle: 5,
+                        class: "dump_truck".into(),
+                        axle,
+                        side,
+                        x: k as f64 + axle as f64 * 10.0,
+                        y: if side == Side::N { 1.0 } else { -1.0 },
+                        sigma_x: 0.01,
+                        sigma_y: 0.01,
+                    });
+                }
+            }
+        }
+        let (first, t) = twelve_from_fused(&rows, 5, 100);
+        assert_eq!(first, 1_000);
+        assert_eq!(t.len(), 4);
+        assert!(t[2].is_none());
+        let r3 = t[3].unwrap();
+        assert_eq!(r3[0], 3.0); // front N x
+        assert_eq!(r3[9], 1.0); // rear N y
+        assert_eq!(r3[10], 23.0); // rear S x
+        assert!(twelve_from_fused(&rows, 6, 100).1.is_empty());
     }
 }

@@ -14,8 +14,8 @@
 //! |---|---|
 //! | `deckwatch/<bridge>/cam/<camera>/tires` | [`TiresMessage`], one per processed frame, also when it saw nothing |
 //! | `deckwatch/<bridge>/cam/<camera>/status` | periodic node health |
-//! | `deckwatch/<bridge>/fused/tires` | the aggregator's fused tire points |
-//! | `deckwatch/<bridge>/fused/vehicles` | one record per completed passage |
+//! | `deckwatch/<bridge>/fused/tires` | [`FusedTiresMessage`]: a completed passage's fused tire points, in parts |
+//! | `deckwatch/<bridge>/fused/vehicles` | [`PassageMessage`]: one record per completed passage, after its points |
 //!
 //! Pixels in messages follow the crate's convention (OpenCV: the centre of
 //! the top-left pixel is `(0, 0)`, so a box around the whole image spans
@@ -289,6 +289,132 @@ impl StatusMessage {
     }
 }
 
+/// `format` of [`FusedTiresMessage`].
+pub const FUSED_TIRES_FORMAT: &str = "deckwatch-fused-tires";
+/// The version of [`FusedTiresMessage`] this build writes and reads.
+pub const FUSED_TIRES_VERSION: Version = Version::new(1, 0);
+
+/// One fused tire point of a vehicle (the long table's line without the
+/// vehicle's columns).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FusedPoint {
+    pub time_ns: i64,
+    /// From 0 at the front, in the direction of travel.
+    pub axle: u32,
+    pub side: Side,
+    pub x: f64,
+    pub y: f64,
+    pub sigma_x: f64,
+    pub sigma_y: f64,
+}
+
+/// A completed passage's fused tire points (`deckwatch/<bridge>/fused/tires`),
+/// in time order, in parts of at most [`FusedTiresMessage::MAX_POINTS`]
+/// points (`part` from 0 to `parts − 1`), published before the passage's
+/// [`PassageMessage`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FusedTiresMessage {
+    pub format: String,
+    pub version: String,
+    pub bridge: String,
+    pub vehicle: u64,
+    pub class: String,
+    pub part: u32,
+    pub parts: u32,
+    pub points: Vec<FusedPoint>,
+}
+
+impl FusedTiresMessage {
+    /// Points per message: a minute-long passage of a tri-axle truck at
+    /// 30 per second is 11 parts of about 90 kB.
+    pub const MAX_POINTS: usize = 1000;
+
+    /// A passage's points split into messages.
+    pub fn split(bridge: &str, vehicle: u64, class: &str, points: &[FusedPoint]) -> Vec<Self> {
+        let chunks: Vec<&[FusedPoint]> = if points.is_empty() {
+            vec![&[]]
+        } else {
+            points.chunks(Self::MAX_POINTS).collect()
+        };
+        let parts = chunks.len() as u32;
+        chunks
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| Self {
+                format: FUSED_TIRES_FORMAT.into(),
+                version: FUSED_TIRES_VERSION.to_string(),
+                bridge: bridge.into(),
+                vehicle,
+                class: class.into(),
+                part: i as u32,
+                parts,
+                points: c.to_vec(),
+            })
+            .collect()
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        serde_json::to_vec(self).unwrap_or_default()
+    }
+
+    pub fn decode(key: &str, bytes: &[u8]) -> Result<Self, ProtoError> {
+        decode_versioned(key, bytes, FUSED_TIRES_FORMAT, FUSED_TIRES_VERSION)
+    }
+}
+
+/// `format` of [`PassageMessage`].
+pub const PASSAGE_FORMAT: &str = "deckwatch-passage";
+/// The version of [`PassageMessage`] this build writes and reads.
+pub const PASSAGE_VERSION: Version = Version::new(1, 0);
+
+/// The vehicle's speed at a time of its passage.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SpeedSample {
+    pub time_ns: i64,
+    pub speed_m_s: f64,
+}
+
+/// One completed passage (`deckwatch/<bridge>/fused/vehicles`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PassageMessage {
+    pub format: String,
+    pub version: String,
+    pub bridge: String,
+    pub vehicle: u64,
+    pub class: String,
+    /// `E` (towards +X) or `W`.
+    pub direction: String,
+    /// Lane at entry and exit: `N` (Y > 0), `S`, or `C` (astride the
+    /// centre line); and the vehicle's mean Y at entry and exit (m).
+    pub lane_entry: String,
+    pub lane_exit: String,
+    pub y_entry_m: f64,
+    pub y_exit_m: f64,
+    /// GPS time of the first and last fused point.
+    pub entry_ns: i64,
+    pub exit_ns: i64,
+    /// Mean speed over the passage, and sampled every half second.
+    pub speed_m_s: f64,
+    pub speed_profile: Vec<SpeedSample>,
+    pub axles: u32,
+    /// Distance from each axle to the next, front to rear (m).
+    pub axle_spacing_m: Vec<f64>,
+    /// Cameras whose observations went into it.
+    pub cameras: Vec<String>,
+    /// Fused points written for it.
+    pub points: u64,
+}
+
+impl PassageMessage {
+    pub fn encode(&self) -> Vec<u8> {
+        serde_json::to_vec(self).unwrap_or_default()
+    }
+
+    pub fn decode(key: &str, bytes: &[u8]) -> Result<Self, ProtoError> {
+        decode_versioned(key, bytes, PASSAGE_FORMAT, PASSAGE_VERSION)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -380,5 +506,57 @@ mod tests {
         v["format"] = "deckwatch-status".into();
         let e = TiresMessage::decode("k", &serde_json::to_vec(&v).unwrap()).unwrap_err();
         assert!(e.to_string().contains("format"), "{e}");
+    }
+
+    #[test]
+    fn fused_messages_round_trip_in_parts() {
+        let pts: Vec<FusedPoint> = (0..2500)
+            .map(|i| FusedPoint {
+                time_ns: i * 33_333_333,
+                axle: (i % 3) as u32,
+                side: if i % 2 == 0 { Side::N } else { Side::S },
+                x: 0.1 * i as f64,
+                y: -1.2,
+                sigma_x: 0.02,
+                sigma_y: 0.03,
+            })
+            .collect();
+        let msgs = FusedTiresMessage::split("b1", 7, "dump_truck", &pts);
+        assert_eq!(msgs.len(), 3);
+        assert!(msgs.iter().all(|m| m.parts == 3));
+        let mut back = Vec::new();
+        for m in &msgs {
+            let d = FusedTiresMessage::decode("k", &m.encode()).unwrap();
+            assert_eq!(&d, m);
+            back.extend(d.points);
+        }
+        assert_eq!(back, pts);
+        assert_eq!(FusedTiresMessage::split("b1", 7, "car", &[]).len(), 1);
+        let p = PassageMessage {
+            format: PASSAGE_FORMAT.into(),
+            version: PASSAGE_VERSION.to_string(),
+            bridge: "b1".into(),
+            vehicle: 7,
+            class: "dump_truck".into(),
+            direction: "E".into(),
+            lane_entry: "C".into(),
+            lane_exit: "C".into(),
+            y_entry_m: 0.01,
+            y_exit_m: -0.02,
+            entry_ns: 1,
+            exit_ns: 2,
+            speed_m_s: 22.2,
+            speed_profile: vec![SpeedSample {
+                time_ns: 1,
+                speed_m_s: 22.2,
+            }],
+            axles: 3,
+            axle_spacing_m: vec![3.6, 1.3],
+            cameras: vec!["cam04".into()],
+            points: 2500,
+        };
+        assert_eq!(PassageMessage::decode("k", &p.encode()).unwrap(), p);
+        let e = PassageMessage::decode("k", &msgs[0].encode()).unwrap_err();
+        assert!(e.to_string().contains("deckwatch-passage"), "{e}");
     }
 }

@@ -1,0 +1,515 @@
+//! Smoothing of a completed passage (Rauch–Tung–Striebel).
+//!
+//! Each tire's fused series — one point per output-grid time at most, each
+//! with its σX, σY — is smoothed on its own by a constant-velocity model
+//! per axis (state: position and velocity; process noise: white
+//! acceleration of spectral density `accel_psd`), run forward as a Kalman
+//! filter over every grid time from the tire's first point to its last,
+//! then backward (RTS). What that gives:
+//!
+//! - every point is estimated from the whole passage, before and after it,
+//!   weighted by the points' covariances: a lone far-range point with a
+//!   large σ no longer stands for itself;
+//! - grid times without a point, inside gaps up to `max_gap_ns`, get an
+//!   estimate with its (larger) σ; a longer gap splits the series;
+//! - points whose innovation is improbable (squared Mahalanobis distance
+//!   above `gate_chi2`, χ²(2)) are left out as outliers, unless
+//!   `reset_after` of them come in a row: then the filter restarts there
+//!   (the model was wrong, not the points);
+//! - each output has its velocity, from which the passage's speed profile
+//!   is made.
+//!
+//! Pure: points in, smoothed points out.
+
+use std::collections::BTreeMap;
+
+use deckwatch_proto::fused::FusedRecord;
+use deckwatch_proto::Side;
+
+/// Settings of the smoother.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SmoothParams {
+    /// Spectral density of the white acceleration (m²/s³): how fast a
+    /// vehicle may change speed or heading. 0.5 follows braking at 2 m/s²
+    /// and a lane change at 80 km/h within a few centimetres.
+    pub accel_psd: f64,
+    /// Gaps (without points) up to this long are filled; a longer gap
+    /// splits the series (GPS ns).
+    pub max_gap_ns: i64,
+    /// Innovations beyond this squared Mahalanobis distance are outliers
+    /// (13.8: χ²(2) 99.9 %).
+    pub gate_chi2: f64,
+    /// So many outliers in a row restart the filter at the next point.
+    pub reset_after: usize,
+    /// 1σ of the initial velocity about the vehicle's mean velocity (m/s).
+    pub velocity_sigma: f64,
+}
+
+impl Default for SmoothParams {
+    fn default() -> Self {
+        Self {
+            accel_psd: 0.5,
+            max_gap_ns: 500_000_000,
+            gate_chi2: 13.8,
+            reset_after: 5,
+            velocity_sigma: 2.0,
+        }
+    }
+}
+
+/// One observation of a tire on the grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    pub t: i64,
+    pub x: f64,
+    pub y: f64,
+    pub sigma_x: f64,
+    pub sigma_y: f64,
+}
+
+/// One smoothed grid time of a tire.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Smoothed {
+    pub t: i64,
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub sigma_x: f64,
+    pub sigma_y: f64,
+    /// Whether a point was used at this time (false: filled or outlier).
+    pub observed: bool,
+}
+
+/// Position and velocity along one axis with their covariance.
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    s: [f64; 2],
+    c: [[f64; 2]; 2],
+}
+
+impl Axis {
+    fn predict(&self, dt: f64, q: f64) -> Self {
+        let [p, v] = self.s;
+        let c = self.c;
+        // F C Fᵀ + Q with F = [[1, dt], [0, 1]].
+        let c00 = c[0][0] + dt * (c[0][1] + c[1][0]) + dt * dt * c[1][1] + q * dt.powi(3) / 3.0;
+        let c01 = c[0][1] + dt * c[1][1] + q * dt * dt / 2.0;
+        let c11 = c[1][1] + q * dt;
+        Self {
+            s: [p + v * dt, v],
+            c: [[c00, c01], [c01, c11]],
+        }
+    }
+
+    /// Innovation and its variance for a position measurement.
+    fn innovation(&self, z: f64, r: f64) -> (f64, f64) {
+        (z - self.s[0], self.c[0][0] + r)
+    }
+
+    fn update(&self, z: f64, r: f64) -> Self {
+        let (nu, s) = self.innovation(z, r);
+        let k = [self.c[0][0] / s, self.c[1][0] / s];
+        let c = self.c;
+        Self {
+            s: [self.s[0] + k[0] * nu, self.s[1] + k[1] * nu],
+            c: [
+                [c[0][0] - k[0] * c[0][0], c[0][1] - k[0] * c[0][1]],
+                [c[1][0] - k[1] * c[0][0], c[1][1] - k[1] * c[0][1]],
+            ],
+        }
+    }
+
+    /// The RTS step: this filtered state, the prediction from it to the
+    /// next time and the next time's smoothed state.
+    fn smooth(&self, pred: &Self, next: &Self, dt: f64) -> Self {
+        // G = C Fᵀ P⁻¹ (P: the predicted covariance).
+        let c = self.c;
+        let cf = [
+            [c[0][0] + dt * c[0][1], c[0][1]],
+            [c[1][0] + dt * c[1][1], c[1][1]],
+        ];
+        let p = pred.c;
+        let det = p[0][0] * p[1][1] - p[0][1] * p[1][0];
+        if !(det.is_finite() && det > 0.0) {
+            return *self;
+        }
+        let pi = [
+            [p[1][1] / det, -p[0][1] / det],
+            [-p[1][0] / det, p[0][0] / det],
+        ];
+        let g = mul(&cf, &pi);
+        let ds = [next.s[0] - pred.s[0], next.s[1] - pred.s[1]];
+        let dc = [
+            [next.c[0][0] - p[0][0], next.c[0][1] - p[0][1]],
+            [next.c[1][0] - p[1][0], next.c[1][1] - p[1][1]],
+        ];
+        let gdc = mul(&mul(&g, &dc), &transpose(&g));
+        Self {
+            s: [
+                self.s[0] + g[0][0] * ds[0] + g[0][1] * ds[1],
+                self.s[1] + g[1][0] * ds[0] + g[1][1] * ds[1],
+            ],
+            c: [
+                [c[0][0] + gdc[0][0], c[0][1] + gdc[0][1]],
+                [c[1][0] + gdc[1][0], c[1][1] + gdc[1][1]],
+            ],
+        }
+    }
+}
+
+/// The X and Y axes of one tire.
+type State = (Axis, Axis);
+
+fn mul(a: &[[f64; 2]; 2], b: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
+    std::array::from_fn(|i| std::array::from_fn(|j| a[i][0] * b[0][j] + a[i][1] * b[1][j]))
+}
+
+fn transpose(a: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
+    [[a[0][0], a[1][0]], [a[0][1], a[1][1]]]
+}
+
+/// Smooths one tire's series (`points` in time order, on a grid of
+/// `period_ns`), starting from velocity `v0` (the vehicle's mean).
+pub fn smooth_series(
+    points: &[Point],
+    v0: [f64; 2],
+    period_ns: i64,
+    params: &SmoothParams,
+) -> Vec<Smoothed> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 1..=points.len() {
+        let split = i == points.len() || points[i].t - points[i - 1].t > params.max_gap_ns;
+        if split {
+            out.extend(smooth_segment(&points[start..i], v0, period_ns, params));
+            start = i;
+        }
+    }
+    out
+}
+
+fn smooth_segment(
+    points: &[Point],
+    v0: [f64; 2],
+    period_ns: i64,
+    params: &SmoothParams,
+) -> Vec<Smoothed> {
+    let (Some(first), Some(last)) = (points.first(), points.last()) else {
+        return Vec::new();
+    };
+    let q = params.accel_psd;
+    let vv = params.velocity_sigma * params.velocity_sigma;
+    let init = |p: &Point| {
+        (
+            Axis {
+                s: [p.x, v0[0]],
+                c: [[p.sigma_x * p.sigma_x, 0.0], [0.0, vv]],
+            },
+            Axis {
+                s: [p.y, v0[1]],
+                c: [[p.sigma_y * p.sigma_y, 0.0], [0.0, vv]],
+            },
+        )
+    };
+    let period = period_ns.max(1);
+    let steps = ((last.t - first.t) / period) as usize + 1;
+    let dt = period as f64 * 1e-9;
+    // Forward: (predicted, filtered, observed) per grid time.
+    let mut fwd: Vec<(State, State, bool)> = Vec::with_capacity(steps);
+    let mut next = 0;
+    let mut rejected = 0usize;
+    let mut state = init(first);
+    for k in 0..steps {
+        let t = first.t + k as i64 * period;
+        let pred = if k == 0 {
+            state
+        } else {
+            (state.0.predict(dt, q), state.1.predict(dt, q))
+        };
+        let mut filt = pred;
+        let mut observed = false;
+        while next < points.len() && points[next].t <= t {
+            let p = &points[next];
+            next += 1;
+            if p.t != t || !(p.sigma_x > 0.0 && p.sigma_y > 0.0) {
+                continue;
+            }
+            if k == 0 {
+                observed = true;
+                continue;
+            }
+            let (rx, ry) = (p.sigma_x * p.sigma_x, p.sigma_y * p.sigma_y);
+            let (nx, sx) = filt.0.innovation(p.x, rx);
+            let (ny, sy) = filt.1.innovation(p.y, ry);
+            let d2 = nx * nx / sx + ny * ny / sy;
+            if d2 > params.gate_chi2 {
+                rejected += 1;
+                if rejected >= params.reset_after {
+                    // The model lost the tire: start again from here.
+                    let (ax, ay) = init(p);
+                    let v = [filt.0.s[1], filt.1.s[1]];
+                    filt = (
+                        Axis {
+                            s: [ax.s[0], v[0]],
+                            ..ax
+                        },
+                        Axis {
+                            s: [ay.s[0], v[1]],
+                            ..ay
+                        },
+                    );
+                    rejected = 0;
+                    observed = true;
+                }
+                continue;
+            }
+            rejected = 0;
+            filt = (filt.0.update(p.x, rx), filt.1.update(p.y, ry));
+            observed = true;
+        }
+        fwd.push((pred, filt, observed));
+        state = filt;
+    }
+    // Backward (RTS).
+    let mut out = vec![
+        Smoothed {
+            t: 0,
+            x: 0.0,
+            y: 0.0,
+            vx: 0.0,
+            vy: 0.0,
+            sigma_x: 0.0,
+            sigma_y: 0.0,
+            observed: false,
+        };
+        steps
+    ];
+    let mut s = fwd[steps - 1].1;
+    for k in (0..steps).rev() {
+        if k + 1 < steps {
+            let (f, pn) = (fwd[k].1, fwd[k + 1].0);
+            s = (f.0.smooth(&pn.0, &s.0, dt), f.1.smooth(&pn.1, &s.1, dt));
+        }
+        out[k] = Smoothed {
+            t: first.t + k as i64 * period,
+            x: s.0.s[0],
+            y: s.1.s[0],
+            vx: s.0.s[1],
+            vy: s.1.s[1],
+            sigma_x: s.0.c[0][0].max(0.0).sqrt(),
+            sigma_y: s.1.c[0][0].max(0.0).sqrt(),
+            observed: fwd[k].2,
+        };
+    }
+    out
+}
+
+/// A passage smoothed: the records, and per grid time the vehicle's
+/// velocity (mean over its tires).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SmoothedPassage {
+    pub records: Vec<FusedRecord>,
+    pub velocity: Vec<(i64, [f64; 2])>,
+}
+
+/// Smooths every tire (axle, side) of one vehicle's records.
+pub fn smooth_passage(
+    records: &[FusedRecord],
+    v0: [f64; 2],
+    period_ns: i64,
+    params: &SmoothParams,
+) -> SmoothedPassage {
+    let mut series: BTreeMap<(u32, Side), Vec<Point>> = BTreeMap::new();
+    for r in records {
+        series.entry((r.axle, r.side)).or_default().push(Point {
+            t: r.time_ns,
+            x: r.x,
+            y: r.y,
+            sigma_x: r.sigma_x,
+            sigma_y: r.sigma_y,
+        });
+    }
+    let Some(proto) = records.first() else {
+        return SmoothedPassage::default();
+    };
+    let mut out = Vec::new();
+    let mut vel: BTreeMap<i64, ([f64; 2], usize)> = BTreeMap::new();
+    for ((axle, side), mut pts) in series {
+        pts.sort_by_key(|p| p.t);
+        for s in smooth_series(&pts, v0, period_ns, params) {
+            let e = vel.entry(s.t).or_insert(([0.0; 2], 0));
+            e.0[0] += s.vx;
+            e.0[1] += s.vy;
+            e.1 += 1;
+            out.push(FusedRecord {
+                time_ns: s.t,
+                vehicle: proto.vehicle,
+                class: proto.class.clone(),
+                axle,
+                side,
+                x: s.x,
+                y: s.y,
+                sigma_x: s.sigma_x,
+                sigma_y: s.sigma_y,
+            });
+        }
+    }
+    out.sort_by_key(|r| (r.time_ns, r.axle, r.side));
+    SmoothedPassage {
+        records: out,
+        velocity: vel
+            .into_iter()
+            .map(|(t, (v, n))| (t, [v[0] / n as f64, v[1] / n as f64]))
+            .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FRAME: i64 = 33_333_333;
+
+    /// A deterministic pseudo-random normal sequence (Box–Muller on an LCG).
+    fn normals(seed: u64, n: usize) -> Vec<f64> {
+        let mut s = seed;
+        let mut u = || {
+            s = s
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        (0..n)
+            .map(|_| (-2.0 * u().ln()).sqrt() * (std::f64::consts::TAU * u()).cos())
+            .collect()
+    }
+
+    fn truth(t: i64) -> (f64, f64) {
+        let s = t as f64 * 1e-9;
+        (5.0 + 22.0 * s, -1.2 + 0.3 * (0.8 * s).sin())
+    }
+
+    #[test]
+    fn smoothing_reduces_noise_fills_gaps_and_stays_honest() {
+        let sigma = 0.05;
+        let e = normals(7, 400);
+        let mut pts = Vec::new();
+        for k in 0..150i64 {
+            // A gap of 10 frames in the middle.
+            if (70..80).contains(&k) {
+                continue;
+            }
+            let t = k * FRAME;
+            let (x, y) = truth(t);
+            pts.push(Point {
+                t,
+                x: x + sigma * e[2 * k as usize],
+                y: y + sigma * e[2 * k as usize + 1],
+                sigma_x: sigma,
+                sigma_y: sigma,
+            });
+        }
+        let out = smooth_series(&pts, [20.0, 0.0], FRAME, &SmoothParams::default());
+        assert_eq!(out.len(), 150, "every grid time, the gap filled");
+        let mut raw2 = 0.0;
+        for p in &pts {
+            let (x, y) = truth(p.t);
+            raw2 += (p.x - x).powi(2) + (p.y - y).powi(2);
+        }
+        let mut sm2 = 0.0;
+        let mut inside = 0;
+        for s in &out {
+            let (x, y) = truth(s.t);
+            sm2 += (s.x - x).powi(2) + (s.y - y).powi(2);
+            let d2 = ((s.x - x) / s.sigma_x).powi(2) + ((s.y - y) / s.sigma_y).powi(2);
+            inside += usize::from(d2 < 4.61);
+        }
+        let raw = (raw2 / pts.len() as f64).sqrt();
+        let sm = (sm2 / out.len() as f64).sqrt();
+        assert!(sm < raw / 2.0, "smoothed RMS {sm} against raw {raw}");
+        assert!(
+            inside as f64 >= 0.8 * out.len() as f64,
+            "σ honest: {inside}/{}",
+            out.len()
+        );
+        let gap = &out[75];
+        assert!(!gap.observed);
+        assert!(gap.sigma_x > out[20].sigma_x, "the gap is less certain");
+        assert!((gap.vx - 22.0).abs() < 0.5, "velocity {}", gap.vx);
+    }
+
+    #[test]
+    fn outliers_are_left_out_and_long_gaps_split() {
+        let mut pts = Vec::new();
+        for k in 0..60i64 {
+            let t = k * FRAME;
+            let (mut x, y) = truth(t);
+            if k % 15 == 7 {
+                x += 0.6; // a misplaced contact point, claiming 2 cm
+            }
+            pts.push(Point {
+                t,
+                x,
+                y,
+                sigma_x: 0.02,
+                sigma_y: 0.02,
+            });
+        }
+        // A second piece after a 2 s gap.
+        for k in 120..140i64 {
+            let t = k * FRAME;
+            let (x, y) = truth(t);
+            pts.push(Point {
+                t,
+                x,
+                y,
+                sigma_x: 0.02,
+                sigma_y: 0.02,
+            });
+        }
+        let out = smooth_series(&pts, [22.0, 0.0], FRAME, &SmoothParams::default());
+        assert_eq!(out.len(), 80, "the long gap is not filled");
+        for s in &out {
+            let (x, y) = truth(s.t);
+            assert!(
+                (s.x - x).hypot(s.y - y) < 0.05,
+                "t {} off by {}",
+                s.t,
+                (s.x - x).hypot(s.y - y)
+            );
+        }
+        assert_eq!(out.iter().filter(|s| !s.observed).count(), 4);
+    }
+
+    #[test]
+    fn a_passage_keeps_its_tires_apart_and_gives_the_velocity() {
+        let mut recs = Vec::new();
+        for k in 0..30i64 {
+            let t = k * FRAME;
+            for (axle, off) in [(0u32, 0.0), (1, 3.6)] {
+                for (side, dy) in [(Side::N, 1.2), (Side::S, -1.2)] {
+                    recs.push(FusedRecord {
+                        time_ns: t,
+                        vehicle: 4,
+                        class: "dump_truck".into(),
+                        axle,
+                        side,
+                        x: 10.0 + 22.0 * t as f64 * 1e-9 - off,
+                        y: dy,
+                        sigma_x: 0.03,
+                        sigma_y: 0.03,
+                    });
+                }
+            }
+        }
+        let s = smooth_passage(&recs, [21.0, 0.0], FRAME, &SmoothParams::default());
+        assert_eq!(s.records.len(), recs.len());
+        for (a, b) in s.records.iter().zip(&recs) {
+            assert_eq!((a.time_ns, a.axle, a.side), (b.time_ns, b.axle, b.side));
+            assert!((a.x - b.x).abs() < 0.02 && (a.y - b.y).abs() < 0.02);
+        }
+        assert_eq!(s.velocity.len(), 30);
+        assert!(s.velocity.iter().all(|(_, v)| (v[0] - 22.0).abs() < 0.5));
+    }
+}

@@ -1,0 +1,80 @@
+#!/usr/bin/env bash
+# EVAL.md: every Table 5.1 scenario on all 16 cameras through the whole
+# chain (deploy/run-scenario.sh: render → 16 nodes → aggregator over Zenoh
+# → score), one row per scenario, and the plot of t07 (thesis Fig. 5.9).
+# Hours on a 2-core machine (the slow scenarios are minutes of video on 16
+# cameras); not part of CI.
+#
+#   deploy/eval.sh [OUT]        (default out/eval; writes EVAL.md and
+#                                EVAL-t07.png at the repository root)
+#
+# Env: SCENARIOS="t07 t09" to run some only (EVAL.md then lists those);
+# CAMERAS (default all); KEEP=1 keeps every scenario's renders (large).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+OUT="${1:-$ROOT/out/eval}"
+SCENARIOS="${SCENARIOS:-t01 t02 t03 t04 t05 t06 t07 t08 t09 t10 t11 t12 t13}"
+CAMERAS="${CAMERAS:-all}"
+
+printf '\n== building (release)\n' >&2
+cargo build --release --locked -p deckwatch-sim -p deckwatch-node -p deckwatch-aggregator \
+  --bin deckwatch-sim --bin deckwatch-node --bin deckwatch-aggregator
+mkdir -p "$OUT"
+for s in $SCENARIOS; do
+  start=$(date +%s)
+  "$ROOT/deploy/run-scenario.sh" "$s" "$CAMERAS" "$OUT/$s" 2> "$OUT/$s.log" || {
+    echo "error: $s failed; see $OUT/$s.log" >&2
+    exit 1
+  }
+  echo "$(( $(date +%s) - start ))" > "$OUT/$s/wall_s"
+  grep -E "^(vehicles|per-frame|coverage|identity)" "$OUT/$s.log" >&2 || true
+  printf '== %s done in %s s\n' "$s" "$(cat "$OUT/$s/wall_s")" >&2
+  if [ "$s" = t07 ]; then cp "$OUT/$s/score.png" "$ROOT/EVAL-t07.png"; fi
+  if [ "${KEEP:-0}" != 1 ]; then rm -rf "$OUT/$s/render/cam"*; fi
+done
+
+python3 - "$OUT" "$ROOT/EVAL.md" "$CAMERAS" $SCENARIOS <<'PY'
+import json, pathlib, re, subprocess, sys
+out, md, cameras, names = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3], sys.argv[4:]
+root = md.parent
+desc = {}
+for line in subprocess.run([str(root / "target/release/deckwatch-sim"), "list"],
+                           capture_output=True, text=True).stdout.splitlines():
+    parts = line.split(None, 1)
+    if len(parts) == 2 and parts[0] in names:
+        desc[parts[0]] = re.sub(r"\s{2,}\d+ frames.*$", "", parts[1]).strip()
+commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                        capture_output=True, text=True).stdout.strip()
+rows = []
+for n in names:
+    s = json.loads((out / n / "score.json").read_text())
+    wall = (out / n / "wall_s").read_text().strip()
+    cm = lambda k: f"{100 * s[k]:.1f}"
+    rows.append(f"| {n} | {desc.get(n, '')} | {s['truth_vehicles']} | {s['output_vehicles']} | "
+                f"{s['identity_switches']} | {100 * s['coverage']:.1f} | {cm('p50_m')} | {cm('p95_m')} | "
+                f"{cm('max_m')} | {cm('rms_m')} | {wall} |")
+plot = "![t07: per-frame maximum tire error against the truck's X](EVAL-t07.png)" \
+    if (root / "EVAL-t07.png").exists() else "(t07 not in this run: no plot)"
+md.write_text(f"""# Evaluation: Table 5.1 on the virtual test bridge
+
+Produced by `deploy/eval.sh` (commit `{commit}`, cameras: {cameras}): each
+scenario rendered with ground truth (camera sway on), each camera replayed
+at full speed by its own `deckwatch-node`, merged by `deckwatch-aggregator`
+over Zenoh on loopback, scored by `deckwatch-aggregator score`. Errors are
+the **per-frame maximum over the vehicle's tires** (the thesis's Fig. 5.9
+measure), in cm; coverage is the share of truth frames with every tire of
+a vehicle estimated; wall time is the whole scenario on this machine.
+
+| scenario | description | truth vehicles | output vehicles | id switches | coverage % | p50 | p95 | max | RMS (all tires) | wall s |
+|---|---|---|---|---|---|---|---|---|---|---|
+""" + "\n".join(rows) + f"""
+
+The thesis (Fig. 5.9, test 7 only) reports a maximum of 33 cm for the same
+measure, with a pretrained COCO detector and real-world trained tire model
+on its Unity renders; the figure below is the same plot for `t07` here.
+
+{plot}
+""")
+print(f"wrote {md}")
+PY
