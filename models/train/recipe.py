@@ -41,8 +41,8 @@ VAL_EVERY = 10
 # from the previous stage's last weights. A stage is one ultralytics run
 # (resumable on its own); stages let a CPU-bound budget be spent in pieces
 # without changing what an earlier, already-exported stage was.
-VEHICLE = dict(name="vehicle-det", cfg="yolov8n.yaml", data="vehicles", imgsz=320, stages=[25, 20], batch=16)
-TIRE = dict(name="tire-seg", cfg="yolov8n-seg.yaml", data="tires", imgsz=160, stages=[30, 25], batch=16)
+VEHICLE = dict(name="vehicle-det", cfg="yolov8n.yaml", data="vehicles", imgsz=320, stages=[25, 20, 25], batch=16)
+TIRE = dict(name="tire-seg", cfg="yolov8n-seg.yaml", data="tires", imgsz=160, stages=[30, 25, 30], batch=16)
 SEED = 0
 
 
