@@ -20,7 +20,7 @@ use deckwatch_aggregator::parquet::read_fused_parquet;
 use deckwatch_aggregator::score::{score, ScoreParams};
 use deckwatch_proto::fused::read_fused;
 use deckwatch_proto::message::{
-    fused_tires_key, fused_vehicles_key, FusedTiresMessage, PassageMessage,
+    all_tires_key, fused_tires_key, fused_vehicles_key, FusedTiresMessage, PassageMessage,
 };
 use deckwatch_proto::stream::RecordedStream;
 use deckwatch_proto::truth::read_truth;
@@ -29,25 +29,25 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// A binary of this build of the workspace, built here if missing (a
-/// build with other features: slow, so not done when it exists).
-fn workspace_binary(package: &str, name: &str) -> PathBuf {
+/// A binary of this build of the workspace. The workspace is built (or
+/// found up to date) once per run the way `cargo test --workspace` builds
+/// it — `cargo test -p deckwatch-e2e` alone would not rebuild the
+/// binaries, and any other build (one package, `--bins` alone) would
+/// unify features differently and rebuild Zenoh.
+fn workspace_binary(name: &str) -> PathBuf {
+    static BUILD: std::sync::Once = std::sync::Once::new();
     let exe = std::env::current_exe().unwrap();
     let dir = exe.parent().unwrap().parent().unwrap();
+    BUILD.call_once(|| {
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.args(["test", "--workspace", "--no-run", "--locked"]);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        let st = cmd.current_dir(repo()).status().unwrap();
+        assert!(st.success(), "building the workspace");
+    });
     let bin = dir.join(name);
-    if !bin.is_file() {
-        let profile = if dir.file_name().is_some_and(|n| n == "release") {
-            "release"
-        } else {
-            "test"
-        };
-        let st = Command::new(env!("CARGO"))
-            .args(["build", "--profile", profile, "-p", package, "--bin", name])
-            .current_dir(repo())
-            .status()
-            .unwrap();
-        assert!(st.success(), "building {name}");
-    }
     assert!(bin.is_file(), "{} missing", bin.display());
     bin
 }
@@ -88,8 +88,8 @@ fn run_t07_cameras_4_and_6() -> Outcome {
 /// `scenario` on `cameras` through the chain; the score's coverage counts
 /// the truth frames with the vehicle wholly in `covered_x`.
 fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> Outcome {
-    let node = workspace_binary("deckwatch-node", "deckwatch-node");
-    let aggregator = workspace_binary("deckwatch-aggregator", "deckwatch-aggregator");
+    let node = workspace_binary("deckwatch-node");
+    let aggregator = workspace_binary("deckwatch-aggregator");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("render");
     let job = deckwatch_sim::record::RenderJob {
@@ -150,6 +150,12 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
         .unwrap();
     let fused_vehicles = session
         .declare_subscriber(fused_vehicles_key(&bridge))
+        .wait()
+        .unwrap();
+    // The nodes' messages too, kept for diagnosis with DECKWATCH_E2E_KEEP.
+    let camera_messages = session
+        .declare_subscriber(all_tires_key(&bridge))
+        .with(zenoh::handlers::FifoChannel::new(1 << 20))
         .wait()
         .unwrap();
     let check = Command::new(&aggregator)
@@ -236,7 +242,16 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
             })
             .collect(),
     };
-    drop((fused_tires, fused_vehicles));
+    let messages: Vec<String> = camera_messages
+        .drain()
+        .map(|s| String::from_utf8_lossy(&s.payload().to_bytes()).into_owned())
+        .collect();
+    std::fs::write(
+        dir.path().join("messages.jsonl"),
+        messages.join("\n") + "\n",
+    )
+    .unwrap();
+    drop((fused_tires, fused_vehicles, camera_messages));
     session.close().wait().unwrap();
     // Every passage's own files hold what tires.csv holds for it.
     for m in &published.vehicles {
@@ -244,16 +259,26 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
             .join("passages")
             .join(format!("vehicle-{}", m.vehicle));
         let own = read_fused_parquet(&stem.with_extension("parquet")).unwrap();
-        let mine: Vec<_> = fused
-            .iter()
-            .filter(|r| r.vehicle == m.vehicle)
-            .cloned()
-            .collect();
-        assert_eq!(
-            own, mine,
-            "vehicle {}: parquet against tires.csv",
-            m.vehicle
-        );
+        let mine: Vec<_> = fused.iter().filter(|r| r.vehicle == m.vehicle).collect();
+        assert_eq!(own.len(), mine.len(), "vehicle {}: points", m.vehicle);
+        // tires.csv has micrometres; the Parquet file every bit.
+        for (a, b) in own.iter().zip(&mine) {
+            let same = (a.time_ns, a.axle, a.side, &a.class)
+                == (b.time_ns, b.axle, b.side, &b.class)
+                && [
+                    a.x - b.x,
+                    a.y - b.y,
+                    a.sigma_x - b.sigma_x,
+                    a.sigma_y - b.sigma_y,
+                ]
+                .iter()
+                .all(|d| d.abs() <= 6e-7);
+            assert!(
+                same,
+                "vehicle {}: parquet {a:?}, tires.csv {b:?}",
+                m.vehicle
+            );
+        }
         let twelve = agg_out
             .join("passages")
             .join(format!("vehicle-{}-12.csv", m.vehicle));

@@ -10,9 +10,14 @@
 //!   `gate_m`), or starts a new vehicle. A binding is kept for the track's
 //!   life, so two trucks passing each other cannot swap through the
 //!   association: a camera track would have to swap first.
-//! - **Tire slots.** Within a vehicle, each side's tires are slots:
-//!   an observed tire joins the slot whose predicted position is nearest
-//!   (within `slot_gate_m`), or starts one. The vehicle is rigid: every
+//! - **Tire slots.** Within a vehicle, each side's tires are slots. A
+//!   node tracks each tire within its vehicle (the message's `tire` id),
+//!   so a camera's tire, once in a slot, stays in it; a tire new to the
+//!   vehicle joins the slot whose predicted position is nearest (within
+//!   `slot_gate_m`, among slots no other tire of the same camera track
+//!   holds), or starts one. (Nearest alone would not do while the
+//!   velocity is still unknown: at 80 km/h a tandem's rear tire moves
+//!   0.74 m a frame, to within 0.56 m of where the tire ahead of it was.) The vehicle is rigid: every
 //!   slot moves with the vehicle's one velocity, estimated from all slots'
 //!   consecutive observations (inverse-variance weighted, forgotten over
 //!   about a second, so that lane changes and speed changes are followed).
@@ -46,6 +51,12 @@ const AXLE_GAP_M: f64 = 0.7;
 
 /// How far off its side's line of tires a slot may be (m).
 const LATERAL_TOLERANCE_M: f64 = 0.4;
+
+/// A node's tire id keeps its slot while seen within this (ns).
+const TIRE_MEMORY_NS: i64 = 500_000_000;
+
+/// A sibling tire seen within this (ns) holds its slot against others.
+const SIBLING_NS: i64 = 100_000_000;
 
 /// Time constant of the velocity estimate's memory (s).
 const VELOCITY_MEMORY_S: f64 = 1.0;
@@ -85,6 +96,9 @@ impl Default for MergeParams {
     }
 }
 
+/// A tire as a node tracks it: (camera, camera track, tire id).
+type TireKey = (String, u64, u32);
+
 #[derive(Debug, Clone, Copy)]
 struct TirePoint {
     t: i64,
@@ -114,6 +128,8 @@ struct Vehicle {
     classes: BTreeMap<String, usize>,
     cameras: BTreeSet<String>,
     slots: Vec<Slot>,
+    /// (camera, camera track, node tire id) → (slot, when last seen).
+    tire_slots: HashMap<TireKey, (usize, i64)>,
     /// Velocity estimate (m/s) with its weight sum, forgotten with a time
     /// constant of [`VELOCITY_MEMORY_S`] (vehicles change lanes and speed).
     v: [f64; 2],
@@ -128,23 +144,22 @@ impl Vehicle {
         (p.x + self.v[0] * dt, p.y + self.v[1] * dt)
     }
 
-    /// Mean distance of `tires` to this vehicle's nearest predicted tires:
-    /// of the same side where the vehicle has any, otherwise across it (a
-    /// camera on the other shoulder sees the other side): the same axle's
-    /// tire on the far side is at the same X, and 1.2–3.0 m (a track width)
-    /// to the north of an S tire, to the south of an N tire.
+    /// Mean distance of `tires` to this vehicle's nearest predicted tires,
+    /// each to the nearer of: a slot of the same side (plain distance), or
+    /// one of the other side (a camera on the other shoulder sees the other
+    /// side): the same axle's tire on the far side is at the same X, and
+    /// 1.2–3.0 m (a track width) to the north of an S tire, to the south of
+    /// an N tire (distance: |ΔX|).
     fn distance(&self, tires: &[(Side, TirePoint)]) -> Option<f64> {
         let mut sum = 0.0;
         for (side, p) in tires {
-            let same = self.slots.iter().any(|s| s.side == Some(*side));
             let d = self
                 .slots
                 .iter()
-                .filter(|s| (s.side == Some(*side)) == same)
-                .filter_map(|s| s.last.as_ref())
-                .filter_map(|q| {
+                .filter_map(|s| {
+                    let q = s.last.as_ref()?;
                     let (x, y) = self.predict(q, p.t);
-                    if same {
+                    if s.side == Some(*side) {
                         return Some((x - p.x).hypot(y - p.y));
                     }
                     // Far-side slot: north minus south must be a track width.
@@ -157,12 +172,37 @@ impl Vehicle {
         Some(sum / tires.len().max(1) as f64)
     }
 
-    fn observe(&mut self, side: Side, p: TirePoint, params: &MergeParams) {
+    fn observe(&mut self, key: TireKey, side: Side, p: TirePoint, params: &MergeParams) {
+        let known = self
+            .tire_slots
+            .get(&key)
+            .filter(|(_, seen)| p.t - seen <= TIRE_MEMORY_NS)
+            .map(|(i, _)| *i)
+            .filter(|&i| {
+                // The id's slot, if the tire is still where that slot goes.
+                self.slots.get(i).is_some_and(|s| {
+                    s.side == Some(side)
+                        && s.last.is_some_and(|q| {
+                            let (x, y) = self.predict(&q, p.t);
+                            (x - p.x).hypot(y - p.y) <= params.slot_gate_m
+                        })
+                })
+            });
+        // Slots a sibling tire (same camera track, seen lately) holds are
+        // not this one's.
+        let held: BTreeSet<usize> = self
+            .tire_slots
+            .iter()
+            .filter(|(k, (_, seen))| {
+                k.0 == key.0 && k.1 == key.1 && k.2 != key.2 && p.t - seen <= SIBLING_NS
+            })
+            .map(|(_, (i, _))| *i)
+            .collect();
         let best = self
             .slots
             .iter()
             .enumerate()
-            .filter(|(_, s)| s.side == Some(side))
+            .filter(|(i, s)| s.side == Some(side) && !held.contains(i))
             .filter_map(|(i, s)| {
                 let q = s.last.as_ref()?;
                 let (x, y) = self.predict(q, p.t);
@@ -170,8 +210,8 @@ impl Vehicle {
             })
             .filter(|(_, d)| *d <= params.slot_gate_m)
             .min_by(|a, b| a.1.total_cmp(&b.1));
-        let i = match best {
-            Some((i, _)) => i,
+        let i = match known.or(best.map(|b| b.0)) {
+            Some(i) => i,
             None => {
                 self.slots.push(Slot {
                     side: Some(side),
@@ -180,6 +220,7 @@ impl Vehicle {
                 self.slots.len() - 1
             }
         };
+        self.tire_slots.insert(key, (i, p.t));
         // Rigid motion: every slot's displacement updates the one velocity.
         if let Some(q) = self.slots[i].last {
             let dt = (p.t - q.t) as f64 * 1e-9;
@@ -255,6 +296,13 @@ impl Vehicle {
             }
         }
         self.v_weight = total;
+        let offset = self.slots.len();
+        self.tire_slots.extend(
+            other
+                .tire_slots
+                .into_iter()
+                .map(|(k, (i, seen))| (k, (i + offset, seen))),
+        );
         self.slots.extend(other.slots);
         self.last_ns = self.last_ns.max(other.last_ns);
     }
@@ -574,12 +622,13 @@ impl Merger {
     pub fn push(&mut self, msg: &TiresMessage) {
         let sigma_t = msg.gps_sigma_ns as f64 * 1e-9;
         for v in &msg.vehicles {
-            let tires: Vec<(Side, TirePoint)> = v
+            let observed: Vec<(u32, Side, TirePoint)> = v
                 .tires
                 .iter()
                 .filter_map(|t| {
                     let w = t.world?;
                     Some((
+                        t.tire,
                         t.side,
                         TirePoint {
                             t: msg.gps_ns,
@@ -591,9 +640,10 @@ impl Merger {
                     ))
                 })
                 .collect();
-            if tires.is_empty() {
+            if observed.is_empty() {
                 continue;
             }
+            let tires: Vec<(Side, TirePoint)> = observed.iter().map(|o| (o.1, o.2)).collect();
             let key = (msg.camera.clone(), v.track);
             let id = match self.bindings.get(&key) {
                 Some(&id) if self.vehicles.iter().any(|x| x.id == id) => id,
@@ -614,6 +664,7 @@ impl Merger {
                                 classes: BTreeMap::new(),
                                 cameras: BTreeSet::new(),
                                 slots: Vec::new(),
+                                tire_slots: HashMap::new(),
                                 v: [0.0; 2],
                                 v_weight: 0.0,
                                 v_time: msg.gps_ns,
@@ -634,8 +685,8 @@ impl Merger {
             if !veh.cameras.contains(&msg.camera) {
                 veh.cameras.insert(msg.camera.clone());
             }
-            for (side, p) in tires {
-                veh.observe(side, p, &self.params);
+            for (tire, side, p) in observed {
+                veh.observe((msg.camera.clone(), v.track, tire), side, p, &self.params);
             }
             self.merge_across(id, msg.gps_ns);
         }
@@ -992,6 +1043,32 @@ mod tests {
         let sides: std::collections::BTreeSet<Side> =
             passages[0].records.iter().map(|r| r.side).collect();
         assert_eq!(sides.len(), 2);
+    }
+
+    #[test]
+    fn one_camera_alone_finds_the_direction_and_the_tandem_at_80_km_h() {
+        // Before the velocity is known, nearest-slot matching would put the
+        // tandem's rear tire (0.74 m a frame) into the slot of the tire
+        // ahead of it (1.3 m ahead): the node's tire ids keep them apart.
+        // The node lists the rear tire first.
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..40 {
+            let mut m = message(
+                "s",
+                Side::S,
+                (0.0, 80.0),
+                k * FRAME,
+                &[(3, 10.0, 22.2, -1.8)],
+                0.01,
+            );
+            m.vehicles[0].tires.reverse();
+            mg.push(&m);
+        }
+        let p = mg.finish().remove(0);
+        let m = p.summary("b");
+        assert!((p.velocity[0] - 22.2).abs() < 0.3, "{:?}", p.velocity);
+        assert_eq!((m.direction.as_str(), m.axles), ("E", 3), "{m:?}");
+        assert!((m.axle_spacing_m[1] - 1.3).abs() < 0.05, "{m:?}");
     }
 
     #[test]

@@ -1,0 +1,57 @@
+//! Diagnosis: the merge rerun offline on camera messages recorded by the
+//! end-to-end test (`DECKWATCH_E2E_KEEP=1` keeps `messages.jsonl` and the
+//! render), scored against the truth. Not a check: run it by hand,
+//!
+//! `DECKWATCH_RUN=/tmp/.tmpXXXX cargo test -p deckwatch-aggregator --test remerge -- --ignored --nocapture`
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+
+use deckwatch_aggregator::align::{AlignParams, Aligner, Event};
+use deckwatch_aggregator::merge::{MergeParams, Merger};
+use deckwatch_aggregator::score::{score, ScoreParams};
+use deckwatch_proto::message::TiresMessage;
+use deckwatch_proto::truth::read_truth;
+
+#[test]
+#[ignore = "diagnosis on a kept end-to-end run: set DECKWATCH_RUN"]
+fn remerge_a_kept_run() {
+    let run = PathBuf::from(std::env::var("DECKWATCH_RUN").expect("DECKWATCH_RUN"));
+    let text = std::fs::read_to_string(run.join("messages.jsonl")).unwrap();
+    let mut msgs: Vec<TiresMessage> = text
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| TiresMessage::decode("messages.jsonl", l.as_bytes()).unwrap())
+        .collect();
+    msgs.sort_by_key(|m| (m.gps_ns, m.camera.clone()));
+    let smooth = std::env::var_os("NO_SMOOTH").is_none();
+    let mut merger = Merger::new(MergeParams {
+        smooth: smooth.then(Default::default),
+        ..MergeParams::default()
+    });
+    let mut aligner = Aligner::new(AlignParams::default());
+    let mut passages = Vec::new();
+    for (i, m) in msgs.into_iter().enumerate() {
+        for e in aligner.push(m, i as i64).unwrap() {
+            if let Event::Message(m) = e {
+                merger.push(&m);
+            }
+        }
+    }
+    for e in aligner.finish() {
+        if let Event::Message(m) = e {
+            merger.push(&m);
+        }
+    }
+    passages.extend(merger.finish());
+    let records: Vec<_> = passages.iter().flat_map(|p| p.records.clone()).collect();
+    for p in &passages {
+        eprintln!("{:?}", p.summary("b"));
+    }
+    let truth = read_truth(&run.join("render/truth.csv")).unwrap();
+    eprintln!(
+        "{}",
+        score(&truth, &records, &ScoreParams::default()).table()
+    );
+}
