@@ -62,14 +62,18 @@ pub const PASSAGES_HEADER: &str = "vehicle,class,direction,lane_entry,lane_exit,
 speed_m_s,axles,axle_spacing_m,cameras,points";
 
 fn passage_line(m: &PassageMessage) -> String {
-    let spacing: Vec<String> = m.axle_spacing_m.iter().map(|d| format!("{d:.3}")).collect();
+    let spacing: Vec<String> = m
+        .axle_spacing_m
+        .iter()
+        .map(|d| d.map_or_else(String::new, |d| format!("{d:.3}")))
+        .collect();
     format!(
         "{},{},{},{},{},{},{},{:.3},{},{},{},{}",
         m.vehicle,
         m.class,
         m.direction,
-        m.lane_entry,
-        m.lane_exit,
+        m.lane_entry.as_deref().unwrap_or(""),
+        m.lane_exit.as_deref().unwrap_or(""),
         m.entry_ns,
         m.exit_ns,
         m.speed_m_s,
@@ -145,7 +149,7 @@ impl Outputs {
                 vehicle = p.vehicle,
                 class = %p.class,
                 direction = %m.direction,
-                lane = %m.lane_entry,
+                lane = m.lane_entry.as_deref().unwrap_or("?"),
                 speed_m_s = format_args!("{:.2}", m.speed_m_s),
                 axles = m.axles,
                 points = p.records.len(),

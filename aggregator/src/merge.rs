@@ -484,8 +484,8 @@ impl Passage {
     }
 
     /// Mean distance from each axle to the next (m): over the times both
-    /// have a point on the same side.
-    pub fn axle_spacing(&self) -> Vec<f64> {
+    /// have a point on the same side (`None`: never).
+    pub fn axle_spacing(&self) -> Vec<Option<f64>> {
         let mut at: BTreeMap<(i64, Side), BTreeMap<u32, (f64, f64)>> = BTreeMap::new();
         for r in &self.records {
             at.entry((r.time_ns, r.side))
@@ -501,11 +501,7 @@ impl Passage {
                         n += 1;
                     }
                 }
-                if n == 0 {
-                    f64::NAN
-                } else {
-                    sum / n as f64
-                }
+                (n > 0).then(|| sum / n as f64)
             })
             .collect()
     }
@@ -546,10 +542,8 @@ impl Passage {
                 "S"
             }
         };
-        let y_entry = self
-            .centre_y(entry, entry + LANE_SPAN_NS)
-            .unwrap_or(f64::NAN);
-        let y_exit = self.centre_y(exit - LANE_SPAN_NS, exit).unwrap_or(f64::NAN);
+        let y_entry = self.centre_y(entry, entry + LANE_SPAN_NS);
+        let y_exit = self.centre_y(exit - LANE_SPAN_NS, exit);
         let speeds: Vec<(i64, f64)> = if self.velocities.is_empty() {
             vec![(entry, self.velocity[0].hypot(self.velocity[1]))]
         } else {
@@ -576,8 +570,8 @@ impl Passage {
             vehicle: self.vehicle,
             class: self.class.clone(),
             direction: if self.velocity[0] >= 0.0 { "E" } else { "W" }.into(),
-            lane_entry: lane(y_entry).into(),
-            lane_exit: lane(y_exit).into(),
+            lane_entry: y_entry.map(|y| lane(y).into()),
+            lane_exit: y_exit.map(|y| lane(y).into()),
             y_entry_m: y_entry,
             y_exit_m: y_exit,
             entry_ns: entry,
@@ -897,18 +891,17 @@ mod tests {
         );
         let m = p.summary("b");
         assert_eq!((m.direction.as_str(), m.axles), ("E", 3));
-        assert_eq!((m.lane_entry.as_str(), m.lane_exit.as_str()), ("S", "S"));
-        assert!((m.y_entry_m + 1.8).abs() < 0.05, "{}", m.y_entry_m);
-        assert!(
-            (m.axle_spacing_m[0] - 3.6).abs() < 0.03,
-            "{:?}",
-            m.axle_spacing_m
+        assert_eq!(
+            (m.lane_entry.as_deref(), m.lane_exit.as_deref()),
+            (Some("S"), Some("S"))
         );
-        assert!(
-            (m.axle_spacing_m[1] - 1.3).abs() < 0.03,
-            "{:?}",
-            m.axle_spacing_m
-        );
+        assert!(m.y_entry_m.is_some_and(|y| (y + 1.8).abs() < 0.05), "{m:?}");
+        let spacing: Vec<f64> = m.axle_spacing_m.iter().flatten().copied().collect();
+        assert!((spacing[0] - 3.6).abs() < 0.03, "{spacing:?}");
+        assert!((spacing[1] - 1.3).abs() < 0.03, "{spacing:?}");
+        // Encoded, it is JSON without NaN (null where unknown).
+        let back = PassageMessage::decode("k", &m.encode()).expect("decodes");
+        assert_eq!(back, m);
         assert!((m.speed_m_s - 22.0).abs() < 0.2, "{}", m.speed_m_s);
         assert_eq!(m.speed_profile.len(), 4, "every half second of 2 s");
         assert_eq!(m.cameras, ["a", "b"]);
@@ -1068,7 +1061,40 @@ mod tests {
         let m = p.summary("b");
         assert!((p.velocity[0] - 22.2).abs() < 0.3, "{:?}", p.velocity);
         assert_eq!((m.direction.as_str(), m.axles), ("E", 3), "{m:?}");
-        assert!((m.axle_spacing_m[1] - 1.3).abs() < 0.05, "{m:?}");
+        assert!(
+            m.axle_spacing_m[1].is_some_and(|d| (d - 1.3).abs() < 0.05),
+            "{m:?}"
+        );
+    }
+
+    #[test]
+    fn a_passage_record_says_null_for_what_it_cannot_tell() {
+        let rec = |t: i64, axle: u32| FusedRecord {
+            time_ns: t,
+            vehicle: 9,
+            class: "car".into(),
+            axle,
+            side: Side::N,
+            x: 10.0 - axle as f64 * 2.5,
+            y: 1.0,
+            sigma_x: 0.05,
+            sigma_y: 0.05,
+        };
+        // Axles 0 and 1 never seen at the same time.
+        let p = Passage {
+            vehicle: 9,
+            class: "car".into(),
+            velocity: [10.0, 0.0],
+            first_ns: 0,
+            last_ns: FRAME,
+            records: vec![rec(0, 0), rec(FRAME, 1)],
+            velocities: Vec::new(),
+            cameras: vec!["a".into()],
+        };
+        let m = p.summary("b");
+        assert_eq!(m.axle_spacing_m, [None]);
+        let back = PassageMessage::decode("k", &m.encode()).expect("no NaN in the JSON");
+        assert_eq!(back, m);
     }
 
     #[test]

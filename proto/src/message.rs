@@ -385,11 +385,12 @@ pub struct PassageMessage {
     /// `E` (towards +X) or `W`.
     pub direction: String,
     /// Lane at entry and exit: `N` (Y > 0), `S`, or `C` (astride the
-    /// centre line); and the vehicle's mean Y at entry and exit (m).
-    pub lane_entry: String,
-    pub lane_exit: String,
-    pub y_entry_m: f64,
-    pub y_exit_m: f64,
+    /// centre line); and the vehicle's mean Y at entry and exit (m);
+    /// `null` where no point tells.
+    pub lane_entry: Option<String>,
+    pub lane_exit: Option<String>,
+    pub y_entry_m: Option<f64>,
+    pub y_exit_m: Option<f64>,
     /// GPS time of the first and last fused point.
     pub entry_ns: i64,
     pub exit_ns: i64,
@@ -397,8 +398,9 @@ pub struct PassageMessage {
     pub speed_m_s: f64,
     pub speed_profile: Vec<SpeedSample>,
     pub axles: u32,
-    /// Distance from each axle to the next, front to rear (m).
-    pub axle_spacing_m: Vec<f64>,
+    /// Distance from each axle to the next, front to rear (m); `null`
+    /// where the two were never seen at the same time.
+    pub axle_spacing_m: Vec<Option<f64>>,
     /// Cameras whose observations went into it.
     pub cameras: Vec<String>,
     /// Fused points written for it.
@@ -539,10 +541,10 @@ mod tests {
             vehicle: 7,
             class: "dump_truck".into(),
             direction: "E".into(),
-            lane_entry: "C".into(),
-            lane_exit: "C".into(),
-            y_entry_m: 0.01,
-            y_exit_m: -0.02,
+            lane_entry: Some("C".into()),
+            lane_exit: None,
+            y_entry_m: Some(0.01),
+            y_exit_m: None,
             entry_ns: 1,
             exit_ns: 2,
             speed_m_s: 22.2,
@@ -551,7 +553,7 @@ mod tests {
                 speed_m_s: 22.2,
             }],
             axles: 3,
-            axle_spacing_m: vec![3.6, 1.3],
+            axle_spacing_m: vec![Some(3.6), None],
             cameras: vec!["cam04".into()],
             points: 2500,
         };
