@@ -162,19 +162,7 @@ impl Outputs {
     }
 
     fn publish(&mut self, p: &Passage, m: &PassageMessage) -> Result<()> {
-        let points: Vec<FusedPoint> = p
-            .records
-            .iter()
-            .map(|r| FusedPoint {
-                time_ns: r.time_ns,
-                axle: r.axle,
-                side: r.side,
-                x: r.x,
-                y: r.y,
-                sigma_x: r.sigma_x,
-                sigma_y: r.sigma_y,
-            })
-            .collect();
+        let points: Vec<FusedPoint> = p.records.iter().map(FusedPoint::from).collect();
         let zerr = |e: zenoh::Error| anyhow!("publishing vehicle {}: {e}", p.vehicle);
         for part in FusedTiresMessage::split(&self.bridge, p.vehicle, &p.class, &points) {
             self.publishers

@@ -308,6 +308,21 @@ pub struct FusedPoint {
     pub sigma_y: f64,
 }
 
+impl From<&crate::fused::FusedRecord> for FusedPoint {
+    /// The long table's line without its vehicle columns.
+    fn from(r: &crate::fused::FusedRecord) -> Self {
+        Self {
+            time_ns: r.time_ns,
+            axle: r.axle,
+            side: r.side,
+            x: r.x,
+            y: r.y,
+            sigma_x: r.sigma_x,
+            sigma_y: r.sigma_y,
+        }
+    }
+}
+
 /// A completed passage's fused tire points (`deckwatch/<bridge>/fused/tires`),
 /// in time order, in parts of at most [`FusedTiresMessage::MAX_POINTS`]
 /// points (`part` from 0 to `parts − 1`), published before the passage's
