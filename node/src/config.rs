@@ -125,10 +125,16 @@ impl Default for TrackSection {
 pub struct TiresSection {
     /// Vehicle crops grow by this share of the box on each side.
     pub crop_margin: f32,
-    /// 1σ uncertainty of a contact pixel, each axis.
+    /// 1σ uncertainty of a contact pixel, each axis, beside the mask's.
     pub contact_sigma_px: f64,
+    /// 1σ uncertainty of a contact pixel from the mask's coarseness, in
+    /// mask prototype cells; adds in quadrature.
+    pub contact_sigma_cells: f64,
     /// A tire matches its previous track within this share of its width.
     pub tire_gate: f32,
+    /// Publish only the tires on the side facing the camera
+    /// ([`crate::tires::side`]); the far side's are biased.
+    pub near_side_only: bool,
 }
 
 impl Default for TiresSection {
@@ -137,7 +143,9 @@ impl Default for TiresSection {
         Self {
             crop_margin: d.crop_margin,
             contact_sigma_px: d.contact_sigma_px,
+            contact_sigma_cells: d.contact_sigma_cells,
             tire_gate: d.tire_gate,
+            near_side_only: d.near_side_only,
         }
     }
 }
@@ -536,6 +544,15 @@ impl NodeConfig {
                 format!("{} is not a positive number of pixels", ti.contact_sigma_px),
             );
         }
+        if !(ti.contact_sigma_cells.is_finite() && ti.contact_sigma_cells >= 0.0) {
+            return bad(
+                "tires.contact_sigma_cells",
+                format!(
+                    "{} is not a non-negative number of cells",
+                    ti.contact_sigma_cells
+                ),
+            );
+        }
         if !(ti.tire_gate.is_finite() && ti.tire_gate > 0.0) {
             return bad(
                 "tires.tire_gate",
@@ -709,7 +726,9 @@ impl NodeConfig {
             },
             crop_margin: self.tires.crop_margin,
             contact_sigma_px: self.tires.contact_sigma_px,
+            contact_sigma_cells: self.tires.contact_sigma_cells,
             tire_gate: self.tires.tire_gate,
+            near_side_only: self.tires.near_side_only,
             motion: self.motion.enabled.then_some(MotionParams {
                 threshold: self.motion.threshold,
                 min_changed: self.motion.min_changed,

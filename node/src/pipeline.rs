@@ -17,9 +17,10 @@
 //!    per run, so crops are not batched), masks inside each tire box
 //!    (`masks`), contact points (`contact`);
 //! 4. **world** — contact points mapped to the deck with their covariance
-//!    (`world`); tires tracked within their vehicle, numbered front to rear
-//!    along the direction of travel, and given the side of the deck the
-//!    camera looks at them from.
+//!    (`world`); the far side's tires, seen under the body, left out
+//!    ([`crate::tires::side`]); the rest tracked within their vehicle,
+//!    numbered front to rear along the direction of travel, and given the
+//!    side of the deck the camera looks at them from.
 //!
 //! Axle numbers are the tire's rank, front first, among the tires of the
 //! vehicle tracked in this camera so far; a vehicle entering the view rear
@@ -42,6 +43,7 @@ use crate::detect::yolo::{BoxXyxy, DecodeParams, Region, Rgb};
 use crate::detect::DetectError;
 use crate::motion::{MotionGate, MotionParams};
 use crate::tires::contact::contact_point;
+use crate::tires::side::NearSide;
 use crate::track::appearance::{ColourHistogram, Embedder};
 use crate::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
 
@@ -55,11 +57,21 @@ pub struct PipelineParams {
     /// Vehicle crops for the tire model grow the box by this share of its
     /// size on each side.
     pub crop_margin: f32,
-    /// Uncertainty of a contact pixel (1σ, pixels, each axis).
+    /// Uncertainty of a contact pixel (1σ, pixels, each axis), beside the
+    /// mask's own (`contact_sigma_cells`).
     pub contact_sigma_px: f64,
+    /// Uncertainty of a contact pixel from the mask's coarseness (1σ, in
+    /// prototype cells: the mask is decoded from prototypes at a quarter
+    /// of the tire model's input, so a cell spans `4 / scale` image pixels
+    /// of the vehicle crop, 20 px for a crop 800 px wide into a 160 px
+    /// input). The two add in quadrature.
+    pub contact_sigma_cells: f64,
     /// A tire matches its track of the previous frame within this share of
     /// its box width.
     pub tire_gate: f32,
+    /// Publish only the tires on the side facing the camera
+    /// ([`crate::tires::side`]).
+    pub near_side_only: bool,
     /// Skip the models on frames where nothing moves on the deck and no
     /// vehicle is tracked ([`crate::motion`]); `None` runs them always.
     pub motion: Option<MotionParams>,
@@ -76,7 +88,9 @@ impl Default for PipelineParams {
             deepsort: DeepSortParams::default(),
             crop_margin: 0.1,
             contact_sigma_px: 1.0,
+            contact_sigma_cells: 0.3,
             tire_gate: 0.6,
+            near_side_only: true,
             motion: Some(MotionParams::default()),
             check_every: 15,
         }
@@ -142,6 +156,8 @@ struct VehicleTires {
     next_id: u32,
     /// Box centre in the last frame seen, to carry tire pixels along.
     centre: (f32, f32),
+    /// The line of the side facing the camera.
+    near: NearSide,
 }
 
 /// Phase 1 and the motion test: what must see every frame (landmark
@@ -374,7 +390,10 @@ impl Perception {
                 }
             }
             let t0 = Instant::now();
-            let sigma2 = self.params.contact_sigma_px.powi(2);
+            let layout = self.tires.layout();
+            let cell_px = layout.input.0 as f64 / layout.proto.0.max(1) as f64 / lb.scale;
+            let sigma2 = self.params.contact_sigma_px.powi(2)
+                + (self.params.contact_sigma_cells * cell_px).powi(2);
             let mut tires = Vec::new();
             for (score, cp, width) in &found {
                 let (u, v) = cp.opencv();
@@ -392,6 +411,9 @@ impl Perception {
                     pixel: [f64::from(u), f64::from(v)],
                     world,
                 });
+            }
+            if self.params.near_side_only {
+                tires = self.near_side(tr.id, &mapping, tires);
             }
             let bottom = (centre.0, tr.bbox.y2);
             let along_dir = world_direction(&mapping, travel, bottom);
@@ -436,6 +458,33 @@ impl Perception {
         msg.vehicles = vehicles;
         msg.timings_ms = t;
         Ok(msg)
+    }
+
+    /// The tires of `vehicle` on the side facing the camera.
+    fn near_side(
+        &mut self,
+        vehicle: u64,
+        mapping: &DeckMapping,
+        tires: Vec<FoundTire>,
+    ) -> Vec<FoundTire> {
+        let Some(camera_y) = mapping.camera_centre().map(|c| c[1]) else {
+            return tires;
+        };
+        let lateral: Vec<Option<f64>> = tires
+            .iter()
+            .map(|ft| ft.world.as_ref().map(|w| (w.y - camera_y).abs()))
+            .collect();
+        let near = self
+            .tire_tracks
+            .entry(vehicle)
+            .or_default()
+            .near
+            .classify(&lateral);
+        tires
+            .into_iter()
+            .zip(near)
+            .filter_map(|(ft, near)| near.then_some(ft))
+            .collect()
     }
 
     /// Matches a vehicle's tires in this frame to its tire tracks (nearest

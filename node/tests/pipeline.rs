@@ -15,11 +15,54 @@ use deckwatch_proto::SyncState;
 use deckwatch_sim::record::pixel_truth;
 use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
 
-#[test]
-fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
+/// One camera of `t07` through the pipeline, scored against the truth.
+struct CameraRun {
+    tracks: std::collections::BTreeSet<u64>,
+    visible: usize,
+    found: usize,
+    /// Contact pixel error of each found tire (px).
+    pixel_err: Vec<f64>,
+    /// World error of the points within 30 m (ground distance) of the
+    /// camera (m).
+    world_err_30: Vec<f64>,
+    /// Per 10 m of ground distance: (points in the 90 % ellipse, points).
+    honest: std::collections::BTreeMap<u32, (usize, usize)>,
+    timings: Vec<deckwatch_proto::message::StageTimings>,
+}
+
+impl CameraRun {
+    fn honest_total(&self) -> (usize, usize) {
+        self.honest
+            .values()
+            .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+    }
+
+    fn report(&self, cam: u32) {
+        let (h, n) = self.honest_total();
+        eprintln!(
+            "t07 cam{cam:02}: tracks {:?}; {}/{} visible tires found; contact pixel error p50 {:.2} p95 {:.2} px; world error within 30 m p95 {:.3} max {:.3} m; {h}/{n} in the 90 % ellipse",
+            self.tracks,
+            self.found,
+            self.visible,
+            percentile(self.pixel_err.clone(), 0.5),
+            percentile(self.pixel_err.clone(), 0.95),
+            percentile(self.world_err_30.clone(), 0.95),
+            percentile(self.world_err_30.clone(), 1.0),
+        );
+        for (bin, (h, n)) in &self.honest {
+            eprintln!(
+                "  {:>2}–{:<2} m: {h}/{n} in the 90 % ellipse ({:.1} %)",
+                bin * 10,
+                bin * 10 + 10,
+                100.0 * *h as f64 / (*n).max(1) as f64
+            );
+        }
+    }
+}
+
+fn run_camera(cam: u32) -> CameraRun {
     let vehicles = vehicle_model();
     let tires = tire_model();
-    let cam = 4;
     let mut stream = DecodedStream::new("t07", cam, DEFAULT_SWAY_DEG);
     let rig = stream.rig.clone();
     let motions = stream.motions.clone();
@@ -29,12 +72,15 @@ fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
         tires,
         PipelineParams::default(),
     );
-    let mut track_ids = std::collections::BTreeSet::new();
-    let (mut visible, mut found) = (0usize, 0usize);
-    let mut pixel_err = Vec::new();
-    let mut world_err = Vec::new();
-    let mut honest = (0usize, 0usize);
-    let mut timings = Vec::new();
+    let mut run = CameraRun {
+        tracks: Default::default(),
+        visible: 0,
+        found: 0,
+        pixel_err: Vec::new(),
+        world_err_30: Vec::new(),
+        honest: Default::default(),
+        timings: Vec::new(),
+    };
     for k in 0..stream.frame_count() {
         let image = stream.next(k);
         let t = rig.frame_time(k);
@@ -50,10 +96,10 @@ fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
             .unwrap();
         assert_eq!(msg.frame, k);
         if !msg.static_deck {
-            timings.push(msg.timings_ms);
+            run.timings.push(msg.timings_ms);
         }
         for v in &msg.vehicles {
-            track_ids.insert(v.track);
+            run.tracks.insert(v.track);
         }
         let reported: Vec<_> = msg.vehicles.iter().flat_map(|v| v.tires.iter()).collect();
         for p in pixel_truth(&rig, k, t, &motions, &image) {
@@ -61,7 +107,7 @@ fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
                 continue;
             }
             let (u, v) = (p.u.unwrap(), p.v.unwrap());
-            visible += 1;
+            run.visible += 1;
             let best = reported
                 .iter()
                 .map(|r| ((r.pixel[0] - u).hypot(r.pixel[1] - v), r))
@@ -69,36 +115,36 @@ fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
             let Some((d, r)) = best.filter(|b| b.0 <= 15.0) else {
                 continue;
             };
-            found += 1;
-            pixel_err.push(d);
+            run.found += 1;
+            run.pixel_err.push(d);
             if let Some(w) = &r.world {
                 let (ex, ey) = (w.x - p.x, w.y - p.y);
                 let c = w.cov;
                 let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
                 let m2 = (ex * ex * c[1][1] - 2.0 * ex * ey * c[0][1] + ey * ey * c[0][0]) / det;
-                honest.1 += 1;
-                if m2 < 4.61 {
-                    honest.0 += 1;
-                }
                 let ground = (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
+                let bin = run.honest.entry((ground / 10.0) as u32).or_default();
+                bin.1 += 1;
+                if m2 < 4.61 {
+                    bin.0 += 1;
+                }
                 if ground <= 30.0 {
-                    world_err.push(ex.hypot(ey));
+                    run.world_err_30.push(ex.hypot(ey));
                 }
             }
         }
     }
+    run
+}
+
+#[test]
+fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
+    let cam = 4;
+    let run = run_camera(cam);
+    run.report(cam);
     let med = |f: fn(&deckwatch_proto::message::StageTimings) -> f64| {
-        percentile(timings.iter().map(f).collect(), 0.5)
+        percentile(run.timings.iter().map(f).collect(), 0.5)
     };
-    eprintln!(
-        "t07 cam{cam:02}: tracks {track_ids:?}; {found}/{visible} visible tires found; contact pixel error p50 {:.2} p95 {:.2} px; world error within 30 m p95 {:.3} max {:.3} m; {}/{} in the 90 % ellipse",
-        percentile(pixel_err.clone(), 0.5),
-        percentile(pixel_err.clone(), 0.95),
-        percentile(world_err.clone(), 0.95),
-        percentile(world_err.clone(), 1.0),
-        honest.0,
-        honest.1
-    );
     eprintln!(
         "median ms of frames the models ran on: mapping {:.2}, preprocess {:.2}, vehicle model {:.2}, nms {:.2}, tracking {:.2}, tire model {:.2}, masks {:.2}, contact {:.2}, world {:.2}",
         med(|t| t.mapping),
@@ -112,6 +158,42 @@ fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
         med(|t| t.world)
     );
     // One truck crosses: one track, whatever the models' recall.
-    assert_eq!(track_ids.len(), 1, "tracks {track_ids:?}");
-    assert!(found > 0, "no tire found");
+    assert_eq!(run.tracks.len(), 1, "tracks {:?}", run.tracks);
+    assert!(run.found > 0, "no tire found");
+}
+
+/// The perception issue's bars for contact points on `t07` cameras 4 and
+/// 6: pixel error against the exact projection ≤ 3 px p95; world error of
+/// points within 30 m of the camera ≤ 10 cm p95 and ≤ 33 cm max; at every
+/// range (10 m bins with at least 20 points) at least 90 % of the points
+/// inside their covariance's 90 % ellipse. About a minute per camera.
+#[test]
+#[ignore = "the contact-point bars, on two cameras: run with --ignored"]
+fn t07_cameras_4_and_6_contact_points_meet_the_bars() {
+    let mut failures = Vec::new();
+    for cam in [4, 6] {
+        let run = run_camera(cam);
+        run.report(cam);
+        let px95 = percentile(run.pixel_err.clone(), 0.95);
+        let w95 = percentile(run.world_err_30.clone(), 0.95);
+        let wmax = percentile(run.world_err_30.clone(), 1.0);
+        if px95 > 3.0 {
+            failures.push(format!("cam{cam:02}: pixel p95 {px95:.2} px > 3"));
+        }
+        if w95 > 0.10 || wmax > 0.33 {
+            failures.push(format!(
+                "cam{cam:02}: within 30 m p95 {w95:.3} m (≤ 0.10), max {wmax:.3} m (≤ 0.33)"
+            ));
+        }
+        for (bin, (h, n)) in &run.honest {
+            if *n >= 20 && (*h as f64) < 0.9 * *n as f64 {
+                failures.push(format!(
+                    "cam{cam:02}: {}–{} m only {h}/{n} in the 90 % ellipse",
+                    bin * 10,
+                    bin * 10 + 10
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("; "));
 }

@@ -2,5 +2,8 @@
 //!
 //! - [`contact`]: the contact point of a tire mask with the road (the
 //!   support point of the mask across the travel direction, sub-pixel).
+//! - [`side`]: which of a vehicle's tires face the camera (the far side's
+//!   are left out).
 
 pub mod contact;
+pub mod side;
