@@ -9,7 +9,11 @@
 //!   the vehicle's nearest predicted tire of the same side, within
 //!   `gate_m`), or starts a new vehicle. A binding is kept for the track's
 //!   life, so two trucks passing each other cannot swap through the
-//!   association: a camera track would have to swap first.
+//!   association: a camera track would have to swap first. Two vehicles
+//!   that turn out to be one — moving alike, their tires where each
+//!   other's are — become one (a camera lost its track and started
+//!   another, a track first seen far off, the two shoulders' views of one
+//!   truck).
 //! - **Tire slots.** Within a vehicle, each side's tires are slots. A
 //!   node tracks each tire within its vehicle (the message's `tire` id),
 //!   so a camera's tire, once in a slot, stays in it; a tire new to the
@@ -27,9 +31,9 @@
 //!   fused by their inverse covariances (plus the timing uncertainty times
 //!   the speed, along X).
 //! - **Axles.** Assigned when the passage is written, when the direction
-//!   is known: the slots of both sides — each at its most precise
-//!   observation, carried to a common time — are clustered along the
-//!   direction of travel, front first.
+//!   is known: the slots of both sides — placed along the vehicle by their
+//!   differences in X while seen at the same time — are clustered along
+//!   the direction of travel, front first.
 //! - A vehicle not observed for `idle_ns` has left: its passage is
 //!   complete and returned by [`Merger::poll`], each tire's series
 //!   smoothed ([`crate::smooth`]), with its summary
@@ -51,6 +55,10 @@ const AXLE_GAP_M: f64 = 0.7;
 
 /// How far off its side's line of tires a slot may be (m).
 const LATERAL_TOLERANCE_M: f64 = 0.4;
+
+/// Slots never seen in the same grid bin are placed relative to each other
+/// from sightings at most this many bins apart.
+const LINK_BINS: i64 = 30;
 
 /// A node's tire id keeps its slot while seen within this (ns).
 const TIRE_MEMORY_NS: i64 = 500_000_000;
@@ -120,6 +128,48 @@ struct Slot {
     /// Observations by grid index.
     bins: BTreeMap<i64, Vec<TirePoint>>,
     hits: usize,
+}
+
+/// A slot whose own velocity differs from its vehicle's by more than this
+/// (m/s) is not a tire of it (a rigid vehicle's tires move alike): a false
+/// detection standing still, a tire of another vehicle.
+const SLOT_SPEED_TOLERANCE: f64 = 1.5;
+
+/// A slot's own velocity is measured over at least this many observations
+/// spanning at least [`SLOT_SPEED_SPAN_NS`].
+const SLOT_SPEED_MIN_POINTS: usize = 10;
+const SLOT_SPEED_SPAN_NS: i64 = 300_000_000;
+
+impl Slot {
+    /// The slot's own velocity: least-squares slopes of its X and Y over
+    /// time; `None` with too few observations or too short a span.
+    fn velocity(&self) -> Option<[f64; 2]> {
+        let pts: Vec<&TirePoint> = self.bins.values().flatten().collect();
+        let (first, last) = (pts.first()?.t, pts.last()?.t);
+        if pts.len() < SLOT_SPEED_MIN_POINTS || last - first < SLOT_SPEED_SPAN_NS {
+            return None;
+        }
+        let n = pts.len() as f64;
+        let ts: Vec<f64> = pts.iter().map(|p| (p.t - first) as f64 * 1e-9).collect();
+        let mt = ts.iter().sum::<f64>() / n;
+        let stt: f64 = ts.iter().map(|t| (t - mt) * (t - mt)).sum();
+        let slope = |f: &dyn Fn(&TirePoint) -> f64| {
+            let m = pts.iter().map(|p| f(p)).sum::<f64>() / n;
+            pts.iter()
+                .zip(&ts)
+                .map(|(p, t)| (t - mt) * (f(p) - m))
+                .sum::<f64>()
+                / stt
+        };
+        (stt > 0.0).then(|| [slope(&|p| p.x), slope(&|p| p.y)])
+    }
+
+    /// The median Y of the slot's observations.
+    fn median_y(&self) -> Option<f64> {
+        let mut ys: Vec<f64> = self.bins.values().flatten().map(|p| p.y).collect();
+        ys.sort_by(f64::total_cmp);
+        ys.get(ys.len() / 2).copied()
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -250,25 +300,16 @@ impl Vehicle {
         self.last_ns = self.last_ns.max(p.t);
     }
 
-    fn sides(&self) -> (bool, bool) {
-        let has = |side| {
-            self.slots
-                .iter()
-                .any(|s| s.side == Some(side) && s.hits > 0)
-        };
-        (has(Side::N), has(Side::S))
-    }
-
-    /// Whether `other`, seen only from the other shoulder, is this same
-    /// vehicle: the same velocity (within 1.5 m/s) and its tires at this
-    /// vehicle's axles' X (mean |ΔX| within `gate_m`) a track width across,
-    /// both carried to time `t`.
+    /// Whether `other` is this same vehicle: the same velocity (within
+    /// 1.5 m/s) and its tires, carried to time `t`, where this vehicle's
+    /// are (mean distance within `gate_m`, [`Vehicle::distance`]: on this
+    /// vehicle's slots of the same side, or at their X a track width
+    /// across). Fragments of one vehicle arise where a camera loses its
+    /// track and starts another, a track is first seen far off, or the
+    /// two shoulders see the two sides.
     fn same_as(&self, other: &Vehicle, t: i64, gate_m: f64) -> bool {
-        let (an, as_) = self.sides();
-        let (bn, bs) = other.sides();
-        let opposite = (an && !as_ && bs && !bn) || (as_ && !an && bn && !bs);
         let dv = (self.v[0] - other.v[0]).hypot(self.v[1] - other.v[1]);
-        if !opposite || dv > 1.5 || self.v_weight <= 0.0 || other.v_weight <= 0.0 {
+        if dv > 1.5 || self.v_weight <= 0.0 || other.v_weight <= 0.0 {
             return false;
         }
         let tires: Vec<(Side, TirePoint)> = other
@@ -307,6 +348,37 @@ impl Vehicle {
         self.last_ns = self.last_ns.max(other.last_ns);
     }
 
+    /// The velocity over the whole passage: per axis, the median of the
+    /// slots' own velocities ([`Slot::velocity`]) weighted by their hits;
+    /// the running estimate if no slot has one. (The running estimate
+    /// forgets within a second, and a vehicle's last sightings are often
+    /// far off: at the end of `t09`'s westbound truck it read 2.5 m/s
+    /// for 4.4.)
+    fn passage_velocity(&self) -> [f64; 2] {
+        let mut vs: Vec<([f64; 2], usize)> = self
+            .slots
+            .iter()
+            .filter_map(|s| Some((s.velocity()?, s.hits)))
+            .collect();
+        if vs.is_empty() {
+            return self.v;
+        }
+        let mut out = [0.0; 2];
+        for (a, o) in out.iter_mut().enumerate() {
+            vs.sort_by(|p, q| p.0[a].total_cmp(&q.0[a]));
+            let half = vs.iter().map(|v| v.1).sum::<usize>() / 2;
+            let mut acc = 0;
+            *o = vs
+                .iter()
+                .find(|v| {
+                    acc += v.1;
+                    acc > half
+                })
+                .map_or(self.v[a], |v| v.0[a]);
+        }
+        out
+    }
+
     fn class(&self) -> String {
         self.classes
             .iter()
@@ -316,9 +388,10 @@ impl Vehicle {
 
     /// The fused records of the whole passage. Slots seen rarely (fewer
     /// than `min_slot_hits`, or than a fifth of the best slot's hits) or
-    /// off their side's line of tires are dropped as false detections; the
-    /// rest, carried to a common time,
-    /// are clustered into axles along the direction of travel (a new axle
+    /// off their side's line of tires, or moving unlike the vehicle
+    /// ([`SLOT_SPEED_TOLERANCE`]), are dropped as false detections; the
+    /// rest, placed along the vehicle ([`Vehicle::along`]), are clustered
+    /// into axles along the direction of travel (a new axle
     /// where the gap exceeds [`AXLE_GAP_M`]), both sides together, so that
     /// an axle's N and S tires get the same number and a tire split over
     /// two slots is one again.
@@ -331,17 +404,19 @@ impl Vehicle {
         // A side's outer tires lie on one line along the vehicle: a slot
         // off that line (the median of the side's slots) by more than
         // LATERAL_TOLERANCE_M is something else (an inner tire, a shadow).
+        // A slot's Y is its observations' median: the most precise single
+        // one can be far off (a near-range mask).
         let line = |side: Side| {
             let mut ys: Vec<f64> = frequent
                 .iter()
                 .filter(|s| s.side == Some(side))
-                .filter_map(|s| s.best.map(|b| b.y))
+                .filter_map(|s| s.median_y())
                 .collect();
             ys.sort_by(f64::total_cmp);
             ys.get(ys.len() / 2).copied()
         };
         let (line_n, line_s) = (line(Side::N), line(Side::S));
-        let mut placed: Vec<(f64, &Slot)> = frequent
+        let kept: Vec<&Slot> = frequent
             .into_iter()
             .filter(|s| {
                 let l = if s.side == Some(Side::N) {
@@ -349,16 +424,22 @@ impl Vehicle {
                 } else {
                     line_s
                 };
-                match (l, s.best) {
-                    (Some(l), Some(b)) => (b.y - l).abs() <= LATERAL_TOLERANCE_M,
+                match (l, s.median_y()) {
+                    (Some(l), Some(y)) => (y - l).abs() <= LATERAL_TOLERANCE_M,
                     _ => false,
                 }
             })
-            .filter_map(|s| {
-                let q = s.best.as_ref()?;
-                let (x, _) = self.predict(q, self.last_ns);
-                Some((x * dir, s))
+            .filter(|s| {
+                s.velocity().is_none_or(|v| {
+                    (v[0] - self.v[0]).hypot(v[1] - self.v[1]) <= SLOT_SPEED_TOLERANCE
+                })
             })
+            .collect();
+        let along = self.along(&kept, dir, params.period_ns);
+        let mut placed: Vec<(f64, &Slot)> = kept
+            .into_iter()
+            .zip(along)
+            .filter_map(|(s, a)| Some((a?, s)))
             .collect();
         placed.sort_by(|a, b| b.0.total_cmp(&a.0));
         // (axle, side) → the bins of every slot there.
@@ -396,6 +477,119 @@ impl Vehicle {
             }
         }
         out.sort_by_key(|r| (r.time_ns, r.axle, r.side));
+        out
+    }
+
+    /// Where each slot sits along the vehicle (m, in the direction of
+    /// travel `dir`, ±1), from the slots' simultaneous observations: for
+    /// each pair of slots seen in the same grid bins, the median of their
+    /// X difference there, weighted by the number of such bins; the
+    /// positions are the weighted least-squares solution of all pairs'
+    /// differences (one per group of slots linked by such pairs, fixed at
+    /// one slot). Two slots never seen in the same bin are linked, with a
+    /// small weight, by their sightings nearest in time, if at most
+    /// [`LINK_BINS`] apart, the earlier carried along the velocity. A group, or a slot alone, is placed by its slots' most
+    /// precise observations carried along the vehicle's mean velocity to a
+    /// common time — the way every slot would be placed without the pairs,
+    /// whose error grows with the time between the observations (a 0.1 m/s
+    /// error in the mean speed is 1.5 m over 15 s of a slow truck). `None`
+    /// for a slot with no observation.
+    fn along(&self, slots: &[&Slot], dir: f64, period_ns: i64) -> Vec<Option<f64>> {
+        let n = slots.len();
+        // Each slot's mean X per bin, carried to the bin's time.
+        let xs: Vec<BTreeMap<i64, f64>> = slots
+            .iter()
+            .map(|s| {
+                s.bins
+                    .iter()
+                    .map(|(&b, pts)| {
+                        let t = b * period_ns;
+                        let sum: f64 = pts.iter().map(|p| self.predict(p, t).0).sum();
+                        (b, sum / pts.len().max(1) as f64)
+                    })
+                    .collect()
+            })
+            .collect();
+        // (i, j, median of a_i - a_j, weight).
+        let mut pairs = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let mut d: Vec<f64> = xs[i]
+                    .iter()
+                    .filter_map(|(b, xi)| Some((xi - xs[j].get(b)?) * dir))
+                    .collect();
+                if !d.is_empty() {
+                    d.sort_by(f64::total_cmp);
+                    pairs.push((i, j, d[d.len() / 2], d.len() as f64));
+                    continue;
+                }
+                // Never seen together (a tire whose slot changed, a track
+                // lost and started again): their sightings nearest in time,
+                // if within LINK_BINS, carried along the velocity.
+                let near = xs[i]
+                    .iter()
+                    .filter_map(|(&bi, &xi)| {
+                        let after = xs[j].range(bi..).next();
+                        let before = xs[j].range(..bi).next_back();
+                        [after, before]
+                            .into_iter()
+                            .flatten()
+                            .map(|(&bj, &xj)| ((bj - bi).abs(), bi, xi, bj, xj))
+                            .min_by_key(|c| c.0)
+                    })
+                    .min_by_key(|c| c.0);
+                if let Some((gap, bi, xi, bj, xj)) = near.filter(|c| c.0 <= LINK_BINS) {
+                    let dt = (bj - bi) as f64 * period_ns as f64 * 1e-9;
+                    let d = (xi + self.v[0] * dt - xj) * dir;
+                    pairs.push((i, j, d, 1.0 / (1 + gap) as f64));
+                }
+            }
+        }
+        let fallback: Vec<Option<f64>> = slots
+            .iter()
+            .map(|s| Some(self.predict(s.best.as_ref()?, self.last_ns).0 * dir))
+            .collect();
+        let mut out = vec![None; n];
+        let mut group = vec![usize::MAX; n];
+        for start in 0..n {
+            if group[start] != usize::MAX {
+                continue;
+            }
+            // The slots linked to `start`.
+            let mut members = vec![start];
+            group[start] = start;
+            let mut k = 0;
+            while k < members.len() {
+                let m = members[k];
+                for &(i, j, _, _) in &pairs {
+                    let other = if i == m {
+                        j
+                    } else if j == m {
+                        i
+                    } else {
+                        continue;
+                    };
+                    if group[other] == usize::MAX {
+                        group[other] = start;
+                        members.push(other);
+                    }
+                }
+                k += 1;
+            }
+            let local = solve_offsets(&members, &pairs);
+            let shifts: Vec<f64> = members
+                .iter()
+                .zip(&local)
+                .filter_map(|(&m, a)| Some(fallback[m]? - a))
+                .collect();
+            if shifts.is_empty() {
+                continue;
+            }
+            let shift = shifts.iter().sum::<f64>() / shifts.len() as f64;
+            for (&m, a) in members.iter().zip(&local) {
+                out[m] = Some(a + shift);
+            }
+        }
         out
     }
 
@@ -447,6 +641,63 @@ impl Vehicle {
         let y = cov[1][0] * vec[0] + cov[1][1] * vec[1];
         Some((x, y, cov[0][0].sqrt(), cov[1][1].sqrt()))
     }
+}
+
+/// The weighted least-squares positions of `members` (slot indices) from
+/// pairwise differences `(i, j, a_i - a_j, weight)`, the first member at 0.
+/// The normal equations (the weighted graph Laplacian, the first row
+/// replaced by the gauge) are solved by Gaussian elimination with partial
+/// pivoting; a group is a few dozen slots at most.
+fn solve_offsets(members: &[usize], pairs: &[(usize, usize, f64, f64)]) -> Vec<f64> {
+    let m = members.len();
+    let index: HashMap<usize, usize> = members.iter().enumerate().map(|(k, &i)| (i, k)).collect();
+    let mut a = vec![vec![0.0f64; m]; m];
+    let mut b = vec![0.0f64; m];
+    for &(i, j, d, w) in pairs {
+        let (Some(&p), Some(&q)) = (index.get(&i), index.get(&j)) else {
+            continue;
+        };
+        a[p][p] += w;
+        a[q][q] += w;
+        a[p][q] -= w;
+        a[q][p] -= w;
+        b[p] += w * d;
+        b[q] -= w * d;
+    }
+    a[0] = vec![0.0; m];
+    a[0][0] = 1.0;
+    b[0] = 0.0;
+    for col in 0..m {
+        let Some(piv) = (col..m).max_by(|&r, &s| a[r][col].abs().total_cmp(&a[s][col].abs()))
+        else {
+            break;
+        };
+        if a[piv][col].abs() < 1e-12 {
+            continue;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        let (pivot, bp) = (a[col].clone(), b[col]);
+        for (r, (row, br)) in a.iter_mut().zip(b.iter_mut()).enumerate() {
+            let f = row[col] / pivot[col];
+            if r == col || f == 0.0 {
+                continue;
+            }
+            for (x, p) in row[col..].iter_mut().zip(&pivot[col..]) {
+                *x -= f * p;
+            }
+            *br -= f * bp;
+        }
+    }
+    (0..m)
+        .map(|k| {
+            if a[k][k].abs() < 1e-12 {
+                0.0
+            } else {
+                b[k] / a[k][k]
+            }
+        })
+        .collect()
 }
 
 /// A completed passage.
@@ -735,7 +986,8 @@ impl Merger {
         all.into_iter().map(|v| self.passage(v)).collect()
     }
 
-    fn passage(&mut self, v: Vehicle) -> Passage {
+    fn passage(&mut self, mut v: Vehicle) -> Passage {
+        v.v = v.passage_velocity();
         self.bindings.retain(|_, id| *id != v.id);
         let fused = v.records(&self.params);
         let (records, velocities) = match &self.params.smooth {
@@ -1065,6 +1317,93 @@ mod tests {
             m.axle_spacing_m[1].is_some_and(|d| (d - 1.3).abs() < 0.05),
             "{m:?}"
         );
+    }
+
+    #[test]
+    fn a_camera_that_loses_its_track_and_starts_another_keeps_one_vehicle() {
+        // The new track's first 10 frames are 3 m off along X, too far to
+        // bind it to the vehicle: it starts one of its own, which becomes
+        // the first again once its tires are where the first vehicle's are.
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..120 {
+            let track = if k < 60 { 1 } else { 2 };
+            if (60..63).contains(&k) {
+                continue;
+            }
+            let mut m = message(
+                "n",
+                Side::N,
+                (0.0, 80.0),
+                k * FRAME,
+                &[(track, 10.0, 4.4, -1.8)],
+                0.01,
+            );
+            if (63..73).contains(&k) {
+                for tire in m.vehicles.iter_mut().flat_map(|v| v.tires.iter_mut()) {
+                    if let Some(w) = tire.world.as_mut() {
+                        w.x += 3.0;
+                    }
+                }
+            }
+            mg.push(&m);
+        }
+        let passages = mg.finish();
+        assert_eq!(passages.len(), 1, "one vehicle");
+        let m = passages[0].summary("b");
+        assert_eq!(m.axles, 3, "{m:?}");
+    }
+
+    #[test]
+    fn trucks_close_behind_each_other_stay_two_vehicles() {
+        // Two trucks in one lane at one speed, the second's front tires
+        // 1.5 m behind the first's rear ones: alike in motion, but their
+        // tires are not where each other's are.
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..60 {
+            let trucks = [(1, 18.0, 10.0, -1.8), (2, 11.6, 10.0, -1.8)];
+            mg.push(&message(
+                "n",
+                Side::N,
+                (0.0, 80.0),
+                k * FRAME,
+                &trucks,
+                0.01,
+            ));
+        }
+        assert_eq!(mg.finish().len(), 2);
+    }
+
+    #[test]
+    fn axles_are_spaced_by_simultaneous_sightings_when_the_speed_changes() {
+        // A truck braking from 8 to 2 m/s through one camera's 14 m of
+        // deck: its front and rear tires are first seen 0.8 s apart, so
+        // carrying each tire's best sighting along the final speed would
+        // squeeze the axles together; their differences while both are in
+        // view do not.
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..210 {
+            let t = k as f64 / 30.0;
+            let front = if t <= 3.0 {
+                14.0 + 8.0 * t - t * t
+            } else {
+                29.0 + 2.0 * (t - 3.0)
+            };
+            let x0 = front - t;
+            mg.push(&message(
+                "n",
+                Side::N,
+                (18.0, 32.0),
+                k * FRAME,
+                &[(1, x0, 1.0, -1.8)],
+                0.01,
+            ));
+        }
+        let p = mg.finish().remove(0);
+        let m = p.summary("b");
+        assert_eq!(m.axles, 3, "{m:?}");
+        for (got, want) in m.axle_spacing_m.iter().zip([3.6, 1.3]) {
+            assert!(got.is_some_and(|d| (d - want).abs() < 0.1), "{m:?}");
+        }
     }
 
     #[test]

@@ -3,6 +3,10 @@
 //! render), scored against the truth. Not a check: run it by hand,
 //!
 //! `DECKWATCH_RUN=/tmp/.tmpXXXX cargo test -p deckwatch-aggregator --test remerge -- --ignored --nocapture`
+//!
+//! `COVERED=46:88` scores only the stretch of deck the cameras cover (as
+//! the end-to-end test does); `NO_SMOOTH=1` turns the smoothing off;
+//! `OUT=tires.csv` writes the fused points.
 
 #![allow(clippy::unwrap_used)]
 
@@ -11,6 +15,7 @@ use std::path::PathBuf;
 use deckwatch_aggregator::align::{AlignParams, Aligner, Event};
 use deckwatch_aggregator::merge::{MergeParams, Merger};
 use deckwatch_aggregator::score::{score, ScoreParams};
+use deckwatch_proto::fused::write_fused;
 use deckwatch_proto::message::TiresMessage;
 use deckwatch_proto::truth::read_truth;
 
@@ -49,9 +54,20 @@ fn remerge_a_kept_run() {
     for p in &passages {
         eprintln!("{:?}", p.summary("b"));
     }
+    if let Some(out) = std::env::var_os("OUT") {
+        write_fused(std::path::Path::new(&out), &records).unwrap();
+    }
     let truth = read_truth(&run.join("render/truth.csv")).unwrap();
-    eprintln!(
-        "{}",
-        score(&truth, &records, &ScoreParams::default()).table()
-    );
+    let covered_x = std::env::var("COVERED")
+        .ok()
+        .filter(|c| !c.is_empty())
+        .map(|c| {
+            let (a, b) = c.split_once(':').expect("COVERED=A:B");
+            (a.parse().unwrap(), b.parse().unwrap())
+        });
+    let params = ScoreParams {
+        covered_x,
+        ..ScoreParams::default()
+    };
+    eprintln!("{}", score(&truth, &records, &params).table());
 }
