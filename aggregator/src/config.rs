@@ -80,6 +80,9 @@ impl Default for MergeSection {
 pub struct SmoothSection {
     /// Off: the fused points are written as they are.
     pub enabled: bool,
+    /// The vehicle smoothed as one rigid body (its tires at fixed places
+    /// on it); off: each tire on its own.
+    pub rigid: bool,
     /// White-acceleration spectral density (m²/s³).
     pub accel_psd: f64,
     /// Longer gaps in a tire's points are not bridged (s).
@@ -97,6 +100,7 @@ impl Default for SmoothSection {
         let p = SmoothParams::default();
         Self {
             enabled: true,
+            rigid: p.rigid,
             accel_psd: p.accel_psd,
             max_gap_s: p.max_gap_ns as f64 * 1e-9,
             gate_chi2: p.gate_chi2,
@@ -237,6 +241,7 @@ impl AggregatorConfig {
                 gate_chi2: self.smooth.gate_chi2,
                 reset_after: self.smooth.reset_after.max(1),
                 velocity_sigma: self.smooth.velocity_sigma_m_s,
+                rigid: self.smooth.rigid,
             }),
         }
     }

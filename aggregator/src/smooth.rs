@@ -1,5 +1,10 @@
 //! Smoothing of a completed passage (Rauch–Tung–Striebel).
 //!
+//! By default the vehicle is smoothed as one rigid body ([`smooth_rigid`]):
+//! its tires at fixed places on it, one reference series from all of them,
+//! smoothed as below, every tire written at every smoothed time. With
+//! `rigid` off, or for a vehicle that does not move:
+//!
 //! Each tire's fused series — one point per output-grid time at most, each
 //! with its σX, σY — is smoothed on its own by a constant-velocity model
 //! per axis (state: position and velocity; process noise: white
@@ -43,6 +48,9 @@ pub struct SmoothParams {
     pub reset_after: usize,
     /// 1σ of the initial velocity about the vehicle's mean velocity (m/s).
     pub velocity_sigma: f64,
+    /// Smooth the vehicle as one rigid body ([`smooth_rigid`]) rather
+    /// than each tire on its own.
+    pub rigid: bool,
 }
 
 impl Default for SmoothParams {
@@ -53,6 +61,7 @@ impl Default for SmoothParams {
             gate_chi2: 13.8,
             reset_after: 5,
             velocity_sigma: 2.0,
+            rigid: true,
         }
     }
 }
@@ -313,8 +322,299 @@ pub struct SmoothedPassage {
     pub velocity: Vec<(i64, [f64; 2])>,
 }
 
-/// Smooths every tire (axle, side) of one vehicle's records.
+/// Smooths one vehicle's records: as a rigid body ([`smooth_rigid`]) when
+/// `params.rigid` and the vehicle moves, otherwise each tire (axle, side)
+/// on its own.
 pub fn smooth_passage(
+    records: &[FusedRecord],
+    v0: [f64; 2],
+    period_ns: i64,
+    params: &SmoothParams,
+) -> SmoothedPassage {
+    if params.rigid {
+        if let Some(s) = smooth_rigid(records, v0, period_ns, params) {
+            return s;
+        }
+    }
+    smooth_tires(records, v0, period_ns, params)
+}
+
+/// A tire with fewer points than this is not placed on the rigid vehicle.
+const RIGID_MIN_POINTS: usize = 5;
+
+/// Alternations of the rigid fit (reference, then offsets).
+const RIGID_ITERATIONS: usize = 60;
+
+/// A point whose residual from the rigid fit exceeds this many of its
+/// tire's robust residual σ is left out.
+const RIGID_OUTLIER_SIGMAS: f64 = 4.0;
+
+/// Smooths a vehicle as one rigid body. Its tires keep their places on the
+/// vehicle: each tire `k` is a fixed offset `o_k` (along the direction of
+/// travel `u`, from the mean velocity `v0`, and across it) from one
+/// reference point `R(t)`. The offsets and the reference are the weighted
+/// least-squares fit of all points (alternating: `R(t)` from the points at
+/// `t` less their offsets, then each offset from its tire's points less
+/// `R`), points farther than [`RIGID_OUTLIER_SIGMAS`] robust σ from the fit
+/// left out, and each point weighted by its σ widened by its tire's
+/// residual scatter (the points' own σ leaves out errors that persist
+/// from frame to frame, as a mask's). The reference series, one point per
+/// grid time from every tire seen then, is smoothed by [`smooth_series`];
+/// every placed tire is written at every smoothed time, its σ the
+/// reference's and its offset's in quadrature. So every tire has a point
+/// while any tire of the vehicle is seen, and each point is estimated from
+/// all of them: 6 tires seen at once weigh like 6 frames.
+///
+/// The body is taken as not turning: a lane change yaws a truck by a few
+/// degrees, which moves its rear tires sideways by some centimetres about
+/// the fit. `None` when the vehicle does not move or has no tire with
+/// [`RIGID_MIN_POINTS`].
+pub fn smooth_rigid(
+    records: &[FusedRecord],
+    v0: [f64; 2],
+    period_ns: i64,
+    params: &SmoothParams,
+) -> Option<SmoothedPassage> {
+    let speed = v0[0].hypot(v0[1]);
+    if !(speed.is_finite() && speed > 0.5) {
+        return None;
+    }
+    let proto = records.first()?;
+    let u = [v0[0] / speed, v0[1] / speed];
+    let across = [-u[1], u[0]];
+    let to_body = |x: f64, y: f64| [x * u[0] + y * u[1], x * across[0] + y * across[1]];
+    let var_body = |sx: f64, sy: f64| {
+        let (vx, vy) = (sx * sx, sy * sy);
+        [
+            u[0] * u[0] * vx + u[1] * u[1] * vy,
+            across[0] * across[0] * vx + across[1] * across[1] * vy,
+        ]
+    };
+    // Tires with enough points, and their points in the body's axes.
+    let mut count: BTreeMap<(u32, Side), usize> = BTreeMap::new();
+    for r in records {
+        *count.entry((r.axle, r.side)).or_default() += 1;
+    }
+    let keys: Vec<(u32, Side)> = count
+        .iter()
+        .filter(|(_, n)| **n >= RIGID_MIN_POINTS)
+        .map(|(k, _)| *k)
+        .collect();
+    if keys.is_empty() {
+        return None;
+    }
+    let mut obs: Vec<RigidPoint> = records
+        .iter()
+        .filter_map(|r| {
+            let k = keys.iter().position(|k| *k == (r.axle, r.side))?;
+            let var = var_body(r.sigma_x, r.sigma_y);
+            (var[0] > 0.0 && var[1] > 0.0 && var.iter().all(|v| v.is_finite())).then(|| {
+                RigidPoint {
+                    t: r.time_ns,
+                    k,
+                    p: to_body(r.x, r.y),
+                    var,
+                    used: true,
+                }
+            })
+        })
+        .collect();
+    obs.sort_by_key(|o| o.t);
+    let n = keys.len();
+    // The reference tire (the most seen) fixes the offsets' gauge.
+    let gauge = (0..n).max_by_key(|&k| count[&keys[k]]).unwrap_or(0);
+    let mut offset = vec![[0.0f64; 2]; n];
+    let mut scatter = vec![[0.0f64; 2]; n];
+    let mut reference: BTreeMap<i64, ([f64; 2], [f64; 2])> = BTreeMap::new();
+    for round in 0..2 {
+        for _ in 0..RIGID_ITERATIONS {
+            reference = fit_reference(&obs, &offset, &scatter);
+            let mut sum = vec![[0.0f64; 2]; n];
+            let mut weight = vec![[0.0f64; 2]; n];
+            for o in obs.iter().filter(|o| o.used) {
+                let Some((r, _)) = reference.get(&o.t) else {
+                    continue;
+                };
+                for a in 0..2 {
+                    let w = 1.0 / (o.var[a] + scatter[o.k][a]);
+                    sum[o.k][a] += w * (o.p[a] - r[a]);
+                    weight[o.k][a] += w;
+                }
+            }
+            for k in 0..n {
+                for a in 0..2 {
+                    if weight[k][a] > 0.0 {
+                        offset[k][a] = sum[k][a] / weight[k][a];
+                    }
+                }
+            }
+            let g = offset[gauge];
+            for o in &mut offset {
+                o[0] -= g[0];
+                o[1] -= g[1];
+            }
+        }
+        // Each tire's robust residual scatter (1.4826 MAD), then outliers.
+        let residual = |o: &RigidPoint, reference: &BTreeMap<i64, ([f64; 2], [f64; 2])>| {
+            reference.get(&o.t).map(|(r, _)| {
+                [
+                    o.p[0] - r[0] - offset[o.k][0],
+                    o.p[1] - r[1] - offset[o.k][1],
+                ]
+            })
+        };
+        for (k, sc) in scatter.iter_mut().enumerate() {
+            for a in 0..2 {
+                let mut res: Vec<f64> = obs
+                    .iter()
+                    .filter(|o| o.k == k && o.used)
+                    .filter_map(|o| residual(o, &reference).map(|r| r[a].abs()))
+                    .collect();
+                res.sort_by(f64::total_cmp);
+                let mad = res.get(res.len() / 2).copied().unwrap_or(0.0);
+                sc[a] = (1.4826 * mad).powi(2);
+            }
+        }
+        if round == 0 {
+            for o in obs.iter_mut() {
+                if let Some(r) = residual(o, &reference) {
+                    o.used = (0..2).all(|a| {
+                        r[a].abs() <= RIGID_OUTLIER_SIGMAS * (o.var[a] + scatter[o.k][a]).sqrt()
+                    });
+                }
+            }
+        }
+    }
+    // The reference series in world axes, smoothed.
+    let points: Vec<Point> = reference
+        .iter()
+        .map(|(&t, (r, var))| Point {
+            t,
+            x: r[0] * u[0] + r[1] * across[0],
+            y: r[0] * u[1] + r[1] * across[1],
+            sigma_x: (u[0] * u[0] * var[0] + across[0] * across[0] * var[1]).sqrt(),
+            sigma_y: (u[1] * u[1] * var[0] + across[1] * across[1] * var[1]).sqrt(),
+        })
+        .collect();
+    let consistent = consistent_with_motion(&points, v0);
+    let points: Vec<Point> = points
+        .into_iter()
+        .zip(consistent)
+        .filter_map(|(p, ok)| ok.then_some(p))
+        .collect();
+    // Each offset's own uncertainty: its tire's scatter over its points.
+    let offset_var: Vec<[f64; 2]> = (0..n)
+        .map(|k| {
+            let m = obs.iter().filter(|o| o.k == k && o.used).count().max(1) as f64;
+            [scatter[k][0] / m, scatter[k][1] / m]
+        })
+        .collect();
+    let mut out = Vec::new();
+    let mut velocity = Vec::new();
+    for s in smooth_series(&points, v0, period_ns, params) {
+        velocity.push((s.t, [s.vx, s.vy]));
+        for (k, &(axle, side)) in keys.iter().enumerate() {
+            let o = offset[k];
+            let ov = offset_var[k];
+            let ovx = u[0] * u[0] * ov[0] + across[0] * across[0] * ov[1];
+            let ovy = u[1] * u[1] * ov[0] + across[1] * across[1] * ov[1];
+            out.push(FusedRecord {
+                time_ns: s.t,
+                vehicle: proto.vehicle,
+                class: proto.class.clone(),
+                axle,
+                side,
+                x: s.x + o[0] * u[0] + o[1] * across[0],
+                y: s.y + o[0] * u[1] + o[1] * across[1],
+                sigma_x: (s.sigma_x * s.sigma_x + ovx).sqrt(),
+                sigma_y: (s.sigma_y * s.sigma_y + ovy).sqrt(),
+            });
+        }
+    }
+    out.sort_by_key(|r| (r.time_ns, r.axle, r.side));
+    Some(SmoothedPassage {
+        records: out,
+        velocity,
+    })
+}
+
+/// Half-width of the window of [`consistent_with_motion`] (ns).
+const MOTION_WINDOW_NS: i64 = 1_500_000_000;
+
+/// [`consistent_with_motion`] keeps a point within this of its window's
+/// median (m), or within 4 of its σ.
+const MOTION_TOLERANCE_M: f64 = 1.0;
+
+/// Which points of a series agree with their neighbours in time: each
+/// point of the window of ±[`MOTION_WINDOW_NS`] predicts, along velocity
+/// `v`, where the series is at the point's time; the point is kept within
+/// [`MOTION_TOLERANCE_M`] or 4σ (per axis) of the predictions' median.
+/// A filter run forward takes a run of wrong points at a series' start for
+/// its initial state (at 40 m, a node's tire id passing from one axle to
+/// the next put the reference of `t09`'s westbound truck 3.8 m off for
+/// 0.6 s); the median of the window, most of it right, does not. Braking
+/// at 2 m/s² moves the median about 0.6 m.
+fn consistent_with_motion(points: &[Point], v: [f64; 2]) -> Vec<bool> {
+    points
+        .iter()
+        .map(|p| {
+            let lo = points.partition_point(|q| q.t < p.t - MOTION_WINDOW_NS);
+            let hi = points.partition_point(|q| q.t <= p.t + MOTION_WINDOW_NS);
+            let window = &points[lo..hi];
+            let median = |f: &dyn Fn(&Point) -> f64| {
+                let mut xs: Vec<f64> = window.iter().map(f).collect();
+                xs.sort_by(f64::total_cmp);
+                xs[xs.len() / 2]
+            };
+            let dt = |q: &Point| (p.t - q.t) as f64 * 1e-9;
+            let mx = median(&|q| q.x + v[0] * dt(q));
+            let my = median(&|q| q.y + v[1] * dt(q));
+            (p.x - mx).abs() <= MOTION_TOLERANCE_M.max(4.0 * p.sigma_x)
+                && (p.y - my).abs() <= MOTION_TOLERANCE_M.max(4.0 * p.sigma_y)
+        })
+        .collect()
+}
+
+/// A point of the rigid fit, in the body's axes (along, across).
+struct RigidPoint {
+    t: i64,
+    /// Index of its tire.
+    k: usize,
+    p: [f64; 2],
+    var: [f64; 2],
+    /// Not an outlier.
+    used: bool,
+}
+
+/// The rigid fit's reference point per time: the weighted mean of the
+/// used points there less their tires' offsets, with its variance (body
+/// axes).
+fn fit_reference(
+    obs: &[RigidPoint],
+    offset: &[[f64; 2]],
+    scatter: &[[f64; 2]],
+) -> BTreeMap<i64, ([f64; 2], [f64; 2])> {
+    let mut acc: BTreeMap<i64, ([f64; 2], [f64; 2])> = BTreeMap::new();
+    for o in obs.iter().filter(|o| o.used) {
+        let e = acc.entry(o.t).or_insert(([0.0; 2], [0.0; 2]));
+        for a in 0..2 {
+            let w = 1.0 / (o.var[a] + scatter[o.k][a]);
+            e.0[a] += w * (o.p[a] - offset[o.k][a]);
+            e.1[a] += w;
+        }
+    }
+    acc.into_iter()
+        .map(|(t, (sum, w))| {
+            (
+                t,
+                ([sum[0] / w[0], sum[1] / w[1]], [1.0 / w[0], 1.0 / w[1]]),
+            )
+        })
+        .collect()
+}
+
+/// Smooths every tire (axle, side) of one vehicle's records on its own.
+pub fn smooth_tires(
     records: &[FusedRecord],
     v0: [f64; 2],
     period_ns: i64,
@@ -511,5 +811,82 @@ mod tests {
         }
         assert_eq!(s.velocity.len(), 30);
         assert!(s.velocity.iter().all(|(_, v)| (v[0] - 22.0).abs() < 0.5));
+    }
+
+    #[test]
+    fn a_rigid_vehicle_is_smoothed_as_one_and_keeps_every_tire() {
+        // Three axles (0, 3.6, 4.9 m behind the front) on each side, 22 m/s
+        // east, 5 cm noise; the rear S tire unseen for frames 40–79 (longer
+        // than max_gap); the front N tire's first 12 frames 3.8 m ahead of
+        // where it is (a node's tire id passing between axles).
+        let sigma = 0.05;
+        let e = normals(11, 4000);
+        let mut next = e.iter().copied();
+        let axles = [0.0, 3.6, 4.9];
+        let place = |k: i64, axle: usize, side: Side| {
+            let t = k * FRAME;
+            let (x, y) = truth(t);
+            let dy = if side == Side::N { 1.1 } else { -1.1 };
+            (t, x - axles[axle], y + dy)
+        };
+        let mut records = Vec::new();
+        for k in 0..120i64 {
+            for (axle, _) in axles.iter().enumerate() {
+                for side in [Side::N, Side::S] {
+                    if axle == 2 && side == Side::S && (40..80).contains(&k) {
+                        continue;
+                    }
+                    let (t, mut x, y) = place(k, axle, side);
+                    if axle == 0 && side == Side::N && k < 12 {
+                        x += 3.8;
+                    }
+                    records.push(FusedRecord {
+                        time_ns: t,
+                        vehicle: 1,
+                        class: "dump_truck".into(),
+                        axle: axle as u32,
+                        side,
+                        x: x + sigma * next.next().unwrap_or(0.0),
+                        y: y + sigma * next.next().unwrap_or(0.0),
+                        sigma_x: sigma,
+                        sigma_y: sigma,
+                    });
+                }
+            }
+        }
+        let params = SmoothParams::default();
+        let rigid = smooth_passage(&records, [22.0, 0.0], FRAME, &params);
+        let alone = smooth_passage(
+            &records,
+            [22.0, 0.0],
+            FRAME,
+            &SmoothParams {
+                rigid: false,
+                ..params
+            },
+        );
+        let errors = |s: &SmoothedPassage| -> Vec<f64> {
+            s.records
+                .iter()
+                .map(|r| {
+                    let k = r.time_ns / FRAME;
+                    let (_, x, y) = place(k, r.axle as usize, r.side);
+                    (r.x - x).hypot(r.y - y)
+                })
+                .collect()
+        };
+        let rms = |e: &[f64]| (e.iter().map(|e| e * e).sum::<f64>() / e.len() as f64).sqrt();
+        let (er, ea) = (errors(&rigid), errors(&alone));
+        // Every tire at every frame, the gap filled.
+        assert_eq!(rigid.records.len(), 120 * 6);
+        let worst = er.iter().copied().fold(0.0, f64::max);
+        assert!(worst < 0.1, "rigid worst {worst}");
+        assert!(
+            rms(&er) < 0.6 * rms(&ea),
+            "rigid {} alone {}",
+            rms(&er),
+            rms(&ea)
+        );
+        assert!(rms(&er) < 0.03, "rigid {}", rms(&er));
     }
 }
