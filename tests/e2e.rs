@@ -184,8 +184,10 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
         PathBuf::from,
     );
     let mut nodes = Vec::new();
+    let mut node_logs = Vec::new();
     for (cam, stream) in cams.iter().zip(&streams) {
         let cfg = dir.path().join(format!("node-{}.toml", cam.camera));
+        let log = dir.path().join(format!("node-{}.log", cam.camera));
         std::fs::write(
             &cfg,
             format!(
@@ -204,13 +206,23 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
                 .arg("--stream")
                 .arg(stream)
                 .stdout(Stdio::null())
-                .stderr(Stdio::null())
+                .stderr(std::fs::File::create(&log).unwrap())
                 .spawn()
                 .unwrap(),
         ));
+        node_logs.push((cam.camera.clone(), log));
     }
-    for n in &mut nodes {
-        assert!(wait(n, Duration::from_secs(600)).success(), "a node failed");
+    for (n, (camera, log)) in nodes.iter_mut().zip(&node_logs) {
+        let status = wait(n, Duration::from_secs(600));
+        if !status.success() {
+            let text = std::fs::read_to_string(log).unwrap_or_default();
+            let tail: Vec<&str> = text.lines().rev().take(20).collect();
+            panic!(
+                "node {camera} failed ({status}); the end of {}:\n{}",
+                log.display(),
+                tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+            );
+        }
     }
     // Let the last messages arrive, then stop the aggregator: it writes
     // what it holds.

@@ -60,6 +60,10 @@ const LATERAL_TOLERANCE_M: f64 = 0.4;
 /// from sightings at most this many bins apart.
 const LINK_BINS: i64 = 30;
 
+/// No vehicle on the deck is faster than this (m/s): how far a tire may
+/// have moved while its vehicle's velocity is unknown.
+const MAX_SPEED_M_S: f64 = 45.0;
+
 /// A node's tire id keeps its slot while seen within this (ns).
 const TIRE_MEMORY_NS: i64 = 500_000_000;
 
@@ -223,21 +227,31 @@ impl Vehicle {
     }
 
     fn observe(&mut self, key: TireKey, side: Side, p: TirePoint, params: &MergeParams) {
-        let known = self
+        let previous = self
             .tire_slots
             .get(&key)
             .filter(|(_, seen)| p.t - seen <= TIRE_MEMORY_NS)
-            .map(|(i, _)| *i)
-            .filter(|&i| {
-                // The id's slot, if the tire is still where that slot goes.
-                self.slots.get(i).is_some_and(|s| {
-                    s.side == Some(side)
-                        && s.last.is_some_and(|q| {
-                            let (x, y) = self.predict(&q, p.t);
-                            (x - p.x).hypot(y - p.y) <= params.slot_gate_m
-                        })
-                })
-            });
+            .copied();
+        // While the velocity is unknown, a tire may have moved as far as a
+        // vehicle does.
+        let reach = |q: &TirePoint| {
+            let dt = (p.t - q.t) as f64 * 1e-9;
+            if self.v_weight > 0.0 {
+                params.slot_gate_m
+            } else {
+                params.slot_gate_m + MAX_SPEED_M_S * dt
+            }
+        };
+        let known = previous.map(|(i, _)| i).filter(|&i| {
+            // The id's slot, if the tire is still where that slot goes.
+            self.slots.get(i).is_some_and(|s| {
+                s.side == Some(side)
+                    && s.last.is_some_and(|q| {
+                        let (x, y) = self.predict(&q, p.t);
+                        (x - p.x).hypot(y - p.y) <= reach(&q)
+                    })
+            })
+        });
         // Slots a sibling tire (same camera track, seen lately) holds are
         // not this one's.
         let held: BTreeSet<usize> = self
@@ -272,6 +286,8 @@ impl Vehicle {
         };
         self.tire_slots.insert(key, (i, p.t));
         // Rigid motion: every slot's displacement updates the one velocity.
+        // (From the slot's last sighting, whichever camera's: the same
+        // tire seen by two cameras at once weighs little, dt² / var.)
         if let Some(q) = self.slots[i].last {
             let dt = (p.t - q.t) as f64 * 1e-9;
             if dt > 1e-3 {
@@ -1404,6 +1420,29 @@ mod tests {
         for (got, want) in m.axle_spacing_m.iter().zip([3.6, 1.3]) {
             assert!(got.is_some_and(|d| (d - want).abs() < 0.1), "{m:?}");
         }
+    }
+
+    #[test]
+    fn a_truck_faster_than_the_slot_gate_per_frame_gets_its_velocity() {
+        // At 100 km/h a tire moves 0.93 m a frame, beyond the slot gate
+        // (0.8 m) of where it was while the velocity is still unknown: the
+        // node's tire id holds it in its slot, so the velocity is found,
+        // rather than a new slot at every sighting.
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..40 {
+            mg.push(&message(
+                "n",
+                Side::N,
+                (0.0, 80.0),
+                k * FRAME,
+                &[(1, 10.0, 27.8, -1.8)],
+                0.01,
+            ));
+        }
+        let p = mg.finish().remove(0);
+        let m = p.summary("b");
+        assert!((p.velocity[0] - 27.8).abs() < 0.3, "{:?}", p.velocity);
+        assert_eq!(m.axles, 3, "{m:?}");
     }
 
     #[test]
