@@ -565,28 +565,25 @@ impl Vehicle {
             .iter()
             .map(|s| Some(self.predict(s.best.as_ref()?, self.last_ns).0 * dir))
             .collect();
+        let mut linked = vec![Vec::new(); n];
+        for &(i, j, _, _) in &pairs {
+            linked[i].push(j);
+            linked[j].push(i);
+        }
         let mut out = vec![None; n];
-        let mut group = vec![usize::MAX; n];
+        let mut grouped = vec![false; n];
         for start in 0..n {
-            if group[start] != usize::MAX {
+            if grouped[start] {
                 continue;
             }
             // The slots linked to `start`.
             let mut members = vec![start];
-            group[start] = start;
+            grouped[start] = true;
             let mut k = 0;
             while k < members.len() {
-                let m = members[k];
-                for &(i, j, _, _) in &pairs {
-                    let other = if i == m {
-                        j
-                    } else if j == m {
-                        i
-                    } else {
-                        continue;
-                    };
-                    if group[other] == usize::MAX {
-                        group[other] = start;
+                for &other in &linked[members[k]] {
+                    if !grouped[other] {
+                        grouped[other] = true;
                         members.push(other);
                     }
                 }
@@ -660,60 +657,32 @@ impl Vehicle {
 }
 
 /// The weighted least-squares positions of `members` (slot indices) from
-/// pairwise differences `(i, j, a_i - a_j, weight)`, the first member at 0.
-/// The normal equations (the weighted graph Laplacian, the first row
-/// replaced by the gauge) are solved by Gaussian elimination with partial
-/// pivoting; a group is a few dozen slots at most.
+/// pairwise differences `(i, j, a_i - a_j, weight)`, the first member at 0:
+/// the normal equations (the weighted graph Laplacian, the first row
+/// replaced by the gauge), solved by LU. The members are linked, so the
+/// system is regular; zeros if it is not.
 fn solve_offsets(members: &[usize], pairs: &[(usize, usize, f64, f64)]) -> Vec<f64> {
     let m = members.len();
     let index: HashMap<usize, usize> = members.iter().enumerate().map(|(k, &i)| (i, k)).collect();
-    let mut a = vec![vec![0.0f64; m]; m];
-    let mut b = vec![0.0f64; m];
+    let mut a = nalgebra::DMatrix::<f64>::zeros(m, m);
+    let mut b = nalgebra::DVector::<f64>::zeros(m);
     for &(i, j, d, w) in pairs {
         let (Some(&p), Some(&q)) = (index.get(&i), index.get(&j)) else {
             continue;
         };
-        a[p][p] += w;
-        a[q][q] += w;
-        a[p][q] -= w;
-        a[q][p] -= w;
+        a[(p, p)] += w;
+        a[(q, q)] += w;
+        a[(p, q)] -= w;
+        a[(q, p)] -= w;
         b[p] += w * d;
         b[q] -= w * d;
     }
-    a[0] = vec![0.0; m];
-    a[0][0] = 1.0;
+    a.row_mut(0).fill(0.0);
+    a[(0, 0)] = 1.0;
     b[0] = 0.0;
-    for col in 0..m {
-        let Some(piv) = (col..m).max_by(|&r, &s| a[r][col].abs().total_cmp(&a[s][col].abs()))
-        else {
-            break;
-        };
-        if a[piv][col].abs() < 1e-12 {
-            continue;
-        }
-        a.swap(col, piv);
-        b.swap(col, piv);
-        let (pivot, bp) = (a[col].clone(), b[col]);
-        for (r, (row, br)) in a.iter_mut().zip(b.iter_mut()).enumerate() {
-            let f = row[col] / pivot[col];
-            if r == col || f == 0.0 {
-                continue;
-            }
-            for (x, p) in row[col..].iter_mut().zip(&pivot[col..]) {
-                *x -= f * p;
-            }
-            *br -= f * bp;
-        }
-    }
-    (0..m)
-        .map(|k| {
-            if a[k][k].abs() < 1e-12 {
-                0.0
-            } else {
-                b[k] / a[k][k]
-            }
-        })
-        .collect()
+    a.lu()
+        .solve(&b)
+        .map_or_else(|| vec![0.0; m], |x| x.iter().copied().collect())
 }
 
 /// A completed passage.

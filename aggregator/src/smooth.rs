@@ -383,11 +383,19 @@ pub fn smooth_rigid(
     let u = [v0[0] / speed, v0[1] / speed];
     let across = [-u[1], u[0]];
     let to_body = |x: f64, y: f64| [x * u[0] + y * u[1], x * across[0] + y * across[1]];
+    // Variances between the axes (correlations left out): the squared
+    // direction cosines weigh them.
     let var_body = |sx: f64, sy: f64| {
         let (vx, vy) = (sx * sx, sy * sy);
         [
             u[0] * u[0] * vx + u[1] * u[1] * vy,
             across[0] * across[0] * vx + across[1] * across[1] * vy,
+        ]
+    };
+    let var_world = |v: [f64; 2]| {
+        [
+            u[0] * u[0] * v[0] + across[0] * across[0] * v[1],
+            u[1] * u[1] * v[0] + across[1] * across[1] * v[1],
         ]
     };
     // Tires with enough points, and their points in the body's axes.
@@ -488,12 +496,15 @@ pub fn smooth_rigid(
     // The reference series in world axes, smoothed.
     let points: Vec<Point> = reference
         .iter()
-        .map(|(&t, (r, var))| Point {
-            t,
-            x: r[0] * u[0] + r[1] * across[0],
-            y: r[0] * u[1] + r[1] * across[1],
-            sigma_x: (u[0] * u[0] * var[0] + across[0] * across[0] * var[1]).sqrt(),
-            sigma_y: (u[1] * u[1] * var[0] + across[1] * across[1] * var[1]).sqrt(),
+        .map(|(&t, (r, var))| {
+            let v = var_world(*var);
+            Point {
+                t,
+                x: r[0] * u[0] + r[1] * across[0],
+                y: r[0] * u[1] + r[1] * across[1],
+                sigma_x: v[0].sqrt(),
+                sigma_y: v[1].sqrt(),
+            }
         })
         .collect();
     let consistent = consistent_with_motion(&points, v0);
@@ -515,9 +526,7 @@ pub fn smooth_rigid(
         velocity.push((s.t, [s.vx, s.vy]));
         for (k, &(axle, side)) in keys.iter().enumerate() {
             let o = offset[k];
-            let ov = offset_var[k];
-            let ovx = u[0] * u[0] * ov[0] + across[0] * across[0] * ov[1];
-            let ovy = u[1] * u[1] * ov[0] + across[1] * across[1] * ov[1];
+            let [ovx, ovy] = var_world(offset_var[k]);
             out.push(FusedRecord {
                 time_ns: s.t,
                 vehicle: proto.vehicle,
