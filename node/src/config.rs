@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::deck::mapping::MapperParams;
 use crate::detect::yolo::DecodeParams;
 use crate::motion::MotionParams;
-use crate::pipeline::PipelineParams;
+use crate::pipeline::{PipelineParams, SecondPass};
 use crate::track::deepsort::DeepSortParams;
 
 pub use deckwatch_proto::config::ConfigError;
@@ -130,6 +130,12 @@ pub struct TiresSection {
     /// 1σ uncertainty of a contact pixel from the mask's coarseness, in
     /// mask prototype cells; adds in quadrature.
     pub contact_sigma_cells: f64,
+    /// Run the tire model again on a crop around each tire whose mask
+    /// cell spans more than this many image pixels (0: never), for a
+    /// finer mask ([`crate::pipeline::SecondPass`]).
+    pub second_pass_min_cell_px: f64,
+    /// That crop grows the tire's box by this share of its size per side.
+    pub second_pass_margin: f32,
     /// A tire matches its previous track within this share of its width.
     pub tire_gate: f32,
     /// Publish only the tires on the side facing the camera
@@ -144,6 +150,8 @@ impl Default for TiresSection {
             crop_margin: d.crop_margin,
             contact_sigma_px: d.contact_sigma_px,
             contact_sigma_cells: d.contact_sigma_cells,
+            second_pass_min_cell_px: d.second_pass.map_or(0.0, |p| p.min_cell_px),
+            second_pass_margin: d.second_pass.unwrap_or_default().margin,
             tire_gate: d.tire_gate,
             near_side_only: d.near_side_only,
         }
@@ -553,6 +561,21 @@ impl NodeConfig {
                 ),
             );
         }
+        if !(ti.second_pass_min_cell_px.is_finite() && ti.second_pass_min_cell_px >= 0.0) {
+            return bad(
+                "tires.second_pass_min_cell_px",
+                format!(
+                    "{} is not a non-negative number of pixels",
+                    ti.second_pass_min_cell_px
+                ),
+            );
+        }
+        if !(ti.second_pass_margin.is_finite() && (0.0..=5.0).contains(&ti.second_pass_margin)) {
+            return bad(
+                "tires.second_pass_margin",
+                format!("{} is not in [0, 5]", ti.second_pass_margin),
+            );
+        }
         if !(ti.tire_gate.is_finite() && ti.tire_gate > 0.0) {
             return bad(
                 "tires.tire_gate",
@@ -727,6 +750,11 @@ impl NodeConfig {
             crop_margin: self.tires.crop_margin,
             contact_sigma_px: self.tires.contact_sigma_px,
             contact_sigma_cells: self.tires.contact_sigma_cells,
+            second_pass: (self.tires.second_pass_min_cell_px > 0.0).then(|| SecondPass {
+                min_cell_px: self.tires.second_pass_min_cell_px,
+                margin: self.tires.second_pass_margin,
+                ..SecondPass::default()
+            }),
             tire_gate: self.tires.tire_gate,
             near_side_only: self.tires.near_side_only,
             motion: self.motion.enabled.then_some(MotionParams {
@@ -769,6 +797,8 @@ onnxruntime = "libort.so"
         assert_eq!(c.track.max_age, 10);
         assert_eq!(c.detect.vehicle_confidence, 0.5);
         assert_eq!(c.queue.capacity, 2);
+        let params = c.pipeline_params(&[]).expect("params");
+        assert_eq!(params.second_pass, Some(SecondPass::default()));
         // The printed configuration reads back the same.
         let again = NodeConfig::from_toml(&c.to_toml(), &p).expect("round trip");
         assert_eq!(again, c);
@@ -787,6 +817,14 @@ onnxruntime = "libort.so"
             ("[clock]\ngpsd = \"localhost\"\n", "clock.gpsd"),
             ("[zenoh]\nconnect = [\"10.0.0.1\"]\n", "zenoh.connect"),
             ("[queue]\ncapacity = 0\n", "queue.capacity"),
+            (
+                "[tires]\nsecond_pass_margin = 9\n",
+                "tires.second_pass_margin",
+            ),
+            (
+                "[tires]\nsecond_pass_min_cell_px = -1\n",
+                "tires.second_pass_min_cell_px",
+            ),
         ];
         for (extra, key) in cases {
             let e = NodeConfig::from_toml(&format!("{MIN}{extra}"), &p).expect_err(extra);

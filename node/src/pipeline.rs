@@ -39,7 +39,7 @@ use deckwatch_proto::{CameraConfig, Side, SyncState};
 use crate::deck::mapping::{DeckMapper, DeckMapping, MapperParams, Quality};
 use crate::deck::pyramid::{rgb_to_gray, Gray};
 use crate::detect::onnx::YoloModel;
-use crate::detect::yolo::{BoxXyxy, DecodeParams, Region, Rgb};
+use crate::detect::yolo::{BoxXyxy, DecodeParams, Mask, Region, Rgb};
 use crate::detect::DetectError;
 use crate::motion::{MotionGate, MotionParams};
 use crate::tires::contact::contact_point;
@@ -66,6 +66,9 @@ pub struct PipelineParams {
     /// of the vehicle crop, 20 px for a crop 800 px wide into a 160 px
     /// input). The two add in quadrature.
     pub contact_sigma_cells: f64,
+    /// A second, closer look at each tire whose mask is coarse
+    /// ([`SecondPass`]); `None` keeps the vehicle crop's masks.
+    pub second_pass: Option<SecondPass>,
     /// A tire matches its track of the previous frame within this share of
     /// its box width.
     pub tire_gate: f32,
@@ -89,10 +92,37 @@ impl Default for PipelineParams {
             crop_margin: 0.1,
             contact_sigma_px: 1.0,
             contact_sigma_cells: 0.3,
+            second_pass: Some(SecondPass::default()),
             tire_gate: 0.6,
             near_side_only: true,
             motion: Some(MotionParams::default()),
             check_every: 15,
+        }
+    }
+}
+
+/// The tire model run again on a crop around one tire, when the vehicle
+/// crop's mask is coarse: the model sees the vehicle crop at its input size
+/// (160 px), so a truck 800 px wide gives mask cells of 20 image pixels,
+/// while a crop around the tire alone gives cells of a few pixels. The
+/// tire found again there (the detection that overlaps it most, IoU ≥
+/// `min_iou`) replaces it; one that is not found keeps the first mask.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SecondPass {
+    /// Look again only where a mask cell spans more image pixels than this.
+    pub min_cell_px: f64,
+    /// The crop grows the tire's box by this share of its size on each
+    /// side.
+    pub margin: f32,
+    pub min_iou: f32,
+}
+
+impl Default for SecondPass {
+    fn default() -> Self {
+        Self {
+            min_cell_px: 6.0,
+            margin: 1.5,
+            min_iou: 0.5,
         }
     }
 }
@@ -377,11 +407,24 @@ impl Perception {
                 (tr.bbox.y1 + tr.bbox.y2) / 2.0,
             );
             let travel = travel_direction(&mapping, tr.velocity, centre);
+            let dims = (img.width, img.height);
+            let cell_px = self.tires.layout().cell_px(&lb);
             let mut found = Vec::new();
             for d in &tire_dets {
                 let t0 = Instant::now();
-                let mask = self.tires.mask(d, &raw, &lb, (img.width, img.height))?;
+                let mut mask = self.tires.mask(d, &raw, &lb, dims)?;
                 t.masks += ms(t0);
+                if let Some(sp) = self
+                    .params
+                    .second_pass
+                    .filter(|sp| cell_px > sp.min_cell_px)
+                {
+                    let t0 = Instant::now();
+                    if let Some(m) = self.look_again(img, &d.bbox, &sp)? {
+                        mask = Some(m);
+                    }
+                    t.tire_model += ms(t0);
+                }
                 let t0 = Instant::now();
                 let cp = mask.as_ref().and_then(|m| contact_point(m, travel));
                 t.contact += ms(t0);
@@ -390,8 +433,9 @@ impl Perception {
                 }
             }
             let t0 = Instant::now();
-            let layout = self.tires.layout();
-            let cell_px = layout.input.0 as f64 / layout.proto.0.max(1) as f64 / lb.scale;
+            // The σ of the vehicle crop's cell, also for points found again
+            // closer: within 10 m of a camera their error (4–5 px median
+            // on t07) does not shrink with the finer cell.
             let sigma2 = self.params.contact_sigma_px.powi(2)
                 + (self.params.contact_sigma_cells * cell_px).powi(2);
             let mut tires = Vec::new();
@@ -458,6 +502,32 @@ impl Perception {
         msg.vehicles = vehicles;
         msg.timings_ms = t;
         Ok(msg)
+    }
+
+    /// The tire model on a crop around `tire` ([`SecondPass`]): the mask
+    /// of the detection that overlaps it most; `None` when no detection
+    /// overlaps it enough.
+    fn look_again(
+        &mut self,
+        img: &Rgb<'_>,
+        tire: &BoxXyxy,
+        sp: &SecondPass,
+    ) -> Result<Option<Mask>, DetectError> {
+        let Some(region) = Region::around(tire, sp.margin, img.width, img.height) else {
+            return Ok(None);
+        };
+        let lb = self.tires.prepare(img, region)?;
+        let raw = self.tires.infer()?;
+        let dets = self.tires.decode(&raw, &lb, &self.params.tires)?;
+        let best = dets
+            .iter()
+            .map(|d| (d.bbox.iou(tire), d))
+            .filter(|(iou, _)| *iou >= sp.min_iou)
+            .max_by(|a, b| a.0.total_cmp(&b.0));
+        let Some((_, d)) = best else {
+            return Ok(None);
+        };
+        self.tires.mask(d, &raw, &lb, (img.width, img.height))
     }
 
     /// The tires of `vehicle` on the side facing the camera.

@@ -27,6 +27,9 @@ struct CameraRun {
     world_err_30: Vec<f64>,
     /// Per 10 m of ground distance: (points in the 90 % ellipse, points).
     honest: std::collections::BTreeMap<u32, (usize, usize)>,
+    /// Per 10 m of ground distance: (pixel error px, world error m) of
+    /// each point.
+    errors: std::collections::BTreeMap<u32, Vec<(f64, f64)>>,
     timings: Vec<deckwatch_proto::message::StageTimings>,
 }
 
@@ -50,11 +53,18 @@ impl CameraRun {
             percentile(self.world_err_30.clone(), 1.0),
         );
         for (bin, (h, n)) in &self.honest {
+            let errs = self.errors.get(bin).cloned().unwrap_or_default();
+            let px: Vec<f64> = errs.iter().map(|e| e.0).collect();
+            let world: Vec<f64> = errs.iter().map(|e| e.1).collect();
             eprintln!(
-                "  {:>2}–{:<2} m: {h}/{n} in the 90 % ellipse ({:.1} %)",
+                "  {:>2}–{:<2} m: {h}/{n} in the 90 % ellipse ({:.1} %); pixel error p50 {:.2} p95 {:.2} px; world error p50 {:.3} p95 {:.3} m",
                 bin * 10,
                 bin * 10 + 10,
-                100.0 * *h as f64 / (*n).max(1) as f64
+                100.0 * *h as f64 / (*n).max(1) as f64,
+                percentile(px.clone(), 0.5),
+                percentile(px, 0.95),
+                percentile(world.clone(), 0.5),
+                percentile(world, 0.95),
             );
         }
     }
@@ -79,6 +89,7 @@ fn run_camera(cam: u32) -> CameraRun {
         pixel_err: Vec::new(),
         world_err_30: Vec::new(),
         honest: Default::default(),
+        errors: Default::default(),
         timings: Vec::new(),
     };
     for k in 0..stream.frame_count() {
@@ -128,6 +139,8 @@ fn run_camera(cam: u32) -> CameraRun {
                 if m2 < 4.61 {
                     bin.0 += 1;
                 }
+                let bin = (ground / 10.0) as u32;
+                run.errors.entry(bin).or_default().push((d, ex.hypot(ey)));
                 if ground <= 30.0 {
                     run.world_err_30.push(ex.hypot(ey));
                 }

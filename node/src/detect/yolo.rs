@@ -60,6 +60,12 @@ impl Layout {
         4 + self.classes.len() + self.mask_dim
     }
 
+    /// Image pixels spanned by one prototype cell of a mask decoded from
+    /// an input placed by `lb` (the masks' resolution on the image).
+    pub fn cell_px(&self, lb: &Letterbox) -> f64 {
+        self.input.0 as f64 / self.proto.0.max(1) as f64 / lb.scale
+    }
+
     /// The layout a model's shapes and metadata describe, checked for
     /// consistency. `input` is the input's shape, `outputs` the outputs'
     /// in order; `names` is ultralytics' `names` metadata
