@@ -410,3 +410,19 @@ fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
 fn t09_on_the_middle_pairs_meets_the_end_to_end_bars() {
     assert_bars(&run_chain("t09", &[5, 7, 8, 10], Some((46.0, 88.0))), 2);
 }
+
+/// `t13`'s truck changes from the N lane to the S lane at mid-bridge, in
+/// view of the middle pairs.
+#[test]
+#[ignore = "minutes, and the end-to-end accuracy bars are not met yet; run with --ignored"]
+fn t13_lane_change_on_the_middle_pairs_meets_the_end_to_end_bars() {
+    assert_bars(&run_chain("t13", &[5, 7, 8, 10], Some((46.0, 88.0))), 1);
+}
+
+/// `t13` on the whole bridge.
+#[test]
+#[ignore = "minutes, and the end-to-end accuracy bars are not met yet; run with --ignored"]
+fn t13_lane_change_on_all_16_cameras_meets_the_end_to_end_bars() {
+    let all: Vec<u32> = (0..16).collect();
+    assert_bars(&run_chain("t13", &all, Some((0.0, 122.0))), 1);
+}

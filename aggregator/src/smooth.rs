@@ -349,6 +349,76 @@ const RIGID_ITERATIONS: usize = 60;
 /// tire's robust residual σ is left out.
 const RIGID_OUTLIER_SIGMAS: f64 = 4.0;
 
+/// Half-width of the window (ns) over which the body's yaw is averaged
+/// ([`smooth_rigid`]): a lane change takes some seconds, the velocity's
+/// direction is noisy from frame to frame.
+const YAW_WINDOW_NS: i64 = 500_000_000;
+
+/// The tires seen at one time fix the body's yaw only when they are this
+/// far apart along it (m): the axles of a truck, not the two tires of one.
+const YAW_MIN_SPREAD_M: f64 = 1.0;
+
+/// `v` rotated by `angle` (radians).
+fn rotate(v: [f64; 2], angle: f64) -> [f64; 2] {
+    let (s, c) = angle.sin_cos();
+    [c * v[0] - s * v[1], s * v[0] + c * v[1]]
+}
+
+/// The body's yaw at each reference time, updated from the fit's
+/// residuals: a turned body moves its tires across in proportion to their
+/// place along it, so at each time the slope of the residuals across on
+/// the offsets along (weighted least squares, where the tires seen then
+/// are at least [`YAW_MIN_SPREAD_M`] apart along the body) is the yaw's
+/// error; it is averaged over ±[`YAW_WINDOW_NS`], each time weighted by
+/// how well it fixes the slope. Times without such a window keep their
+/// yaw.
+fn update_yaw(
+    obs: &[RigidPoint],
+    offset: &[[f64; 2]],
+    scatter: &[[f64; 2]],
+    reference: &BTreeMap<i64, ([f64; 2], [f64; 2])>,
+    yaw: &mut BTreeMap<i64, f64>,
+) {
+    // Per time: Σw, Σw·x, Σw·x², Σw·r, Σw·x·r (x along, r the residual across).
+    let mut sums: BTreeMap<i64, [f64; 5]> = BTreeMap::new();
+    for o in obs.iter().filter(|o| o.used) {
+        let Some((r, _)) = reference.get(&o.t) else {
+            continue;
+        };
+        let delta = yaw.get(&o.t).copied().unwrap_or(0.0);
+        let d = rotate(offset[o.k], delta);
+        let across = o.p[1] - r[1] - d[1];
+        let w = 1.0 / (o.var[1] + scatter[o.k][1]);
+        let x = d[0];
+        let e = sums.entry(o.t).or_insert([0.0; 5]);
+        e[0] += w;
+        e[1] += w * x;
+        e[2] += w * x * x;
+        e[3] += w * across;
+        e[4] += w * x * across;
+    }
+    // The slope at each time, and its weight (Σw (x - x̄)²).
+    let slopes: Vec<(i64, f64, f64)> = sums
+        .iter()
+        .filter_map(|(&t, e)| {
+            let xm = e[1] / e[0];
+            let sxx = e[2] - e[0] * xm * xm;
+            let sxr = e[4] - xm * e[3];
+            let spread = (sxx / e[0]).max(0.0).sqrt();
+            (spread >= YAW_MIN_SPREAD_M / 2.0 && sxx > 0.0).then(|| (t, sxr / sxx, sxx))
+        })
+        .collect();
+    for (&t, delta) in yaw.iter_mut() {
+        let lo = slopes.partition_point(|s| s.0 < t - YAW_WINDOW_NS);
+        let hi = slopes.partition_point(|s| s.0 <= t + YAW_WINDOW_NS);
+        let w: f64 = slopes[lo..hi].iter().map(|s| s.2).sum();
+        if w > 0.0 {
+            let slope = slopes[lo..hi].iter().map(|s| s.1 * s.2).sum::<f64>() / w;
+            *delta += slope.atan();
+        }
+    }
+}
+
 /// Smooths a vehicle as one rigid body. Its tires keep their places on the
 /// vehicle: each tire `k` is a fixed offset `o_k` (along the direction of
 /// travel `u`, from the mean velocity `v0`, and across it) from one
@@ -365,10 +435,12 @@ const RIGID_OUTLIER_SIGMAS: f64 = 4.0;
 /// while any tire of the vehicle is seen, and each point is estimated from
 /// all of them: 6 tires seen at once weigh like 6 frames.
 ///
-/// The body is taken as not turning: a lane change yaws a truck by a few
-/// degrees, which moves its rear tires sideways by some centimetres about
-/// the fit. `None` when the vehicle does not move or has no tire with
-/// [`RIGID_MIN_POINTS`].
+/// The body turns: after a first fit without turning, its yaw `δ(t)` from
+/// `u` is fitted to the residuals ([`update_yaw`], twice) and the offsets
+/// are rotated by it: `p = R(t) + rot(δ(t)) o_k`. A lane change yaws a truck by up to about
+/// 10°, which, not modelled, moves its rear tires 5 m behind the front
+/// ones by up to 0.9 m across. `None` when the vehicle does not move or
+/// has no tire with [`RIGID_MIN_POINTS`].
 pub fn smooth_rigid(
     records: &[FusedRecord],
     v0: [f64; 2],
@@ -434,18 +506,22 @@ pub fn smooth_rigid(
     let mut offset = vec![[0.0f64; 2]; n];
     let mut scatter = vec![[0.0f64; 2]; n];
     let mut reference: BTreeMap<i64, ([f64; 2], [f64; 2])> = BTreeMap::new();
-    for round in 0..2 {
+    let mut yaw: BTreeMap<i64, f64> = obs.iter().map(|o| (o.t, 0.0)).collect();
+    let yaw_at = |yaw: &BTreeMap<i64, f64>, t: i64| yaw.get(&t).copied().unwrap_or(0.0);
+    for round in 0..3 {
         for _ in 0..RIGID_ITERATIONS {
-            reference = fit_reference(&obs, &offset, &scatter);
+            reference = fit_reference(&obs, &offset, &scatter, &yaw);
             let mut sum = vec![[0.0f64; 2]; n];
             let mut weight = vec![[0.0f64; 2]; n];
             for o in obs.iter().filter(|o| o.used) {
                 let Some((r, _)) = reference.get(&o.t) else {
                     continue;
                 };
+                // The point less the reference, in the turned body's axes.
+                let d = rotate([o.p[0] - r[0], o.p[1] - r[1]], -yaw_at(&yaw, o.t));
                 for a in 0..2 {
                     let w = 1.0 / (o.var[a] + scatter[o.k][a]);
-                    sum[o.k][a] += w * (o.p[a] - r[a]);
+                    sum[o.k][a] += w * d[a];
                     weight[o.k][a] += w;
                 }
             }
@@ -465,10 +541,8 @@ pub fn smooth_rigid(
         // Each tire's robust residual scatter (1.4826 MAD), then outliers.
         let residual = |o: &RigidPoint, reference: &BTreeMap<i64, ([f64; 2], [f64; 2])>| {
             reference.get(&o.t).map(|(r, _)| {
-                [
-                    o.p[0] - r[0] - offset[o.k][0],
-                    o.p[1] - r[1] - offset[o.k][1],
-                ]
+                let d = rotate(offset[o.k], yaw_at(&yaw, o.t));
+                [o.p[0] - r[0] - d[0], o.p[1] - r[1] - d[1]]
             })
         };
         for (k, sc) in scatter.iter_mut().enumerate() {
@@ -483,7 +557,7 @@ pub fn smooth_rigid(
                 sc[a] = (1.4826 * mad).powi(2);
             }
         }
-        if round == 0 {
+        if round == 1 {
             for o in obs.iter_mut() {
                 if let Some(r) = residual(o, &reference) {
                     o.used = (0..2).all(|a| {
@@ -491,6 +565,9 @@ pub fn smooth_rigid(
                     });
                 }
             }
+        }
+        if round < 2 {
+            update_yaw(&obs, &offset, &scatter, &reference, &mut yaw);
         }
     }
     // The reference series in world axes, smoothed.
@@ -522,10 +599,18 @@ pub fn smooth_rigid(
         .collect();
     let mut out = Vec::new();
     let mut velocity = Vec::new();
+    let yaw_series: Vec<(i64, f64)> = yaw.into_iter().collect();
     for s in smooth_series(&points, v0, period_ns, params) {
         velocity.push((s.t, [s.vx, s.vy]));
+        // The yaw of the nearest reference time.
+        let i = yaw_series.partition_point(|y| y.0 < s.t);
+        let near = [i.checked_sub(1), (i < yaw_series.len()).then_some(i)]
+            .into_iter()
+            .flatten()
+            .min_by_key(|&j| (yaw_series[j].0 - s.t).abs());
+        let delta = near.map_or(0.0, |j| yaw_series[j].1);
         for (k, &(axle, side)) in keys.iter().enumerate() {
-            let o = offset[k];
+            let o = rotate(offset[k], delta);
             let [ovx, ovy] = var_world(offset_var[k]);
             out.push(FusedRecord {
                 time_ns: s.t,
@@ -596,19 +681,21 @@ struct RigidPoint {
 }
 
 /// The rigid fit's reference point per time: the weighted mean of the
-/// used points there less their tires' offsets, with its variance (body
-/// axes).
+/// used points there less their tires' offsets (turned by the body's yaw
+/// then), with its variance (body axes).
 fn fit_reference(
     obs: &[RigidPoint],
     offset: &[[f64; 2]],
     scatter: &[[f64; 2]],
+    yaw: &BTreeMap<i64, f64>,
 ) -> BTreeMap<i64, ([f64; 2], [f64; 2])> {
     let mut acc: BTreeMap<i64, ([f64; 2], [f64; 2])> = BTreeMap::new();
     for o in obs.iter().filter(|o| o.used) {
         let e = acc.entry(o.t).or_insert(([0.0; 2], [0.0; 2]));
+        let d = rotate(offset[o.k], yaw.get(&o.t).copied().unwrap_or(0.0));
         for a in 0..2 {
             let w = 1.0 / (o.var[a] + scatter[o.k][a]);
-            e.0[a] += w * (o.p[a] - offset[o.k][a]);
+            e.0[a] += w * (o.p[a] - d[a]);
             e.1[a] += w;
         }
     }
@@ -897,5 +984,75 @@ mod tests {
             rms(&ea)
         );
         assert!(rms(&er) < 0.03, "rigid {}", rms(&er));
+    }
+
+    #[test]
+    fn a_truck_changing_lanes_keeps_its_tires_on_their_paths() {
+        // A truck at 9 m/s east moves 3.5 m across over 3 s (a cosine lane
+        // change): its body yaws by up to 0.2 rad, so its rear axles, 3.8
+        // and 5.15 m behind the front, sit up to a metre across from where
+        // a body that does not turn would put them. Each tire at the front
+        // axle's path point a body length back in time would be the
+        // bicycle model; here the body simply points along its centre's
+        // velocity, which the fit must follow.
+        let sigma = 0.05;
+        let e = normals(5, 6000);
+        let mut next = e.iter().copied();
+        let along = [0.0, -3.8, -5.15];
+        let centre = |t: f64| {
+            let x = 9.0 * t;
+            let y = if t < 2.0 {
+                0.0
+            } else if t < 5.0 {
+                -1.75 * (1.0 - (std::f64::consts::PI * (t - 2.0) / 3.0).cos())
+            } else {
+                -3.5
+            };
+            (x, y)
+        };
+        let yaw = |t: f64| {
+            let (a, b) = (centre(t - 0.01), centre(t + 0.01));
+            (b.1 - a.1).atan2(b.0 - a.0)
+        };
+        let place = |k: i64, axle: usize, side: Side| {
+            let t = k as f64 * FRAME as f64 * 1e-9;
+            let (x, y) = centre(t);
+            let o = [
+                along[axle] + 2.5,
+                if side == Side::N { 1.38 } else { -1.38 },
+            ];
+            let d = rotate(o, yaw(t));
+            (x + d[0], y + d[1])
+        };
+        let mut records = Vec::new();
+        for k in 0..210i64 {
+            for axle in 0..3 {
+                for side in [Side::N, Side::S] {
+                    let (x, y) = place(k, axle, side);
+                    records.push(FusedRecord {
+                        time_ns: k * FRAME,
+                        vehicle: 1,
+                        class: "dump_truck".into(),
+                        axle: axle as u32,
+                        side,
+                        x: x + sigma * next.next().unwrap_or(0.0),
+                        y: y + sigma * next.next().unwrap_or(0.0),
+                        sigma_x: sigma,
+                        sigma_y: sigma,
+                    });
+                }
+            }
+        }
+        let s = smooth_passage(&records, [9.0, -0.5], FRAME, &SmoothParams::default());
+        assert_eq!(s.records.len(), 210 * 6);
+        let worst = s
+            .records
+            .iter()
+            .map(|r| {
+                let (x, y) = place(r.time_ns / FRAME, r.axle as usize, r.side);
+                (r.x - x).hypot(r.y - y)
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 0.15, "worst {worst} m");
     }
 }
