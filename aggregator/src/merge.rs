@@ -56,6 +56,11 @@ const AXLE_GAP_M: f64 = 0.7;
 /// How far off its side's line of tires a slot may be (m).
 const LATERAL_TOLERANCE_M: f64 = 0.4;
 
+/// A side's line of tires at a grid bin is the median Y of its slots
+/// within this many bins (1 s at 30 Hz): the line moves with a lane
+/// change.
+const LINE_WINDOW_BINS: i64 = 30;
+
 /// Slots never seen in the same grid bin are placed relative to each other
 /// from sightings at most this many bins apart.
 const LINK_BINS: i64 = 30;
@@ -168,12 +173,47 @@ impl Slot {
         (stt > 0.0).then(|| [slope(&|p| p.x), slope(&|p| p.y)])
     }
 
-    /// The median Y of the slot's observations.
-    fn median_y(&self) -> Option<f64> {
-        let mut ys: Vec<f64> = self.bins.values().flatten().map(|p| p.y).collect();
-        ys.sort_by(f64::total_cmp);
-        ys.get(ys.len() / 2).copied()
+    /// The median Y of the slot's observations in each of its bins.
+    fn bin_y(&self) -> impl Iterator<Item = (i64, f64)> + '_ {
+        self.bins
+            .iter()
+            .filter_map(|(&b, pts)| median(pts.iter().map(|p| p.y).collect()).map(|y| (b, y)))
     }
+
+    /// The slot's distance across from its side's `line` (bin → Y): the
+    /// median over its bins; `None` where the line is unknown.
+    fn off_line(&self, line: &BTreeMap<i64, f64>) -> Option<f64> {
+        median(
+            self.bin_y()
+                .filter_map(|(b, y)| line.get(&b).map(|l| y - l))
+                .collect(),
+        )
+    }
+}
+
+/// The median of `xs`; `None` when empty.
+fn median(mut xs: Vec<f64>) -> Option<f64> {
+    xs.sort_by(f64::total_cmp);
+    xs.get(xs.len() / 2).copied()
+}
+
+/// A side's line of tires at each bin where its slots are seen: the
+/// median Y of the side's slots within ±[`LINE_WINDOW_BINS`].
+fn side_line(slots: &[&Slot], side: Side) -> BTreeMap<i64, f64> {
+    let mut ys: Vec<(i64, f64)> = slots
+        .iter()
+        .filter(|s| s.side == Some(side))
+        .flat_map(|s| s.bin_y())
+        .collect();
+    ys.sort_by_key(|p| p.0);
+    let bins: BTreeSet<i64> = ys.iter().map(|p| p.0).collect();
+    bins.into_iter()
+        .filter_map(|b| {
+            let lo = ys.partition_point(|p| p.0 < b - LINE_WINDOW_BINS);
+            let hi = ys.partition_point(|p| p.0 <= b + LINE_WINDOW_BINS);
+            median(ys[lo..hi].iter().map(|p| p.1).collect()).map(|y| (b, y))
+        })
+        .collect()
 }
 
 #[derive(Debug, Clone)]
@@ -422,28 +462,21 @@ impl Vehicle {
         // LATERAL_TOLERANCE_M is something else (an inner tire, a shadow).
         // A slot's Y is its observations' median: the most precise single
         // one can be far off (a near-range mask).
-        let line = |side: Side| {
-            let mut ys: Vec<f64> = frequent
-                .iter()
-                .filter(|s| s.side == Some(side))
-                .filter_map(|s| s.median_y())
-                .collect();
-            ys.sort_by(f64::total_cmp);
-            ys.get(ys.len() / 2).copied()
-        };
-        let (line_n, line_s) = (line(Side::N), line(Side::S));
+        // The line moves with the vehicle (a lane change moves it metres):
+        // at each bin it is the median of the side's slots within
+        // LINE_WINDOW_BINS, and a slot's distance from it the median over
+        // the slot's bins.
+        let (line_n, line_s) = (side_line(&frequent, Side::N), side_line(&frequent, Side::S));
         let kept: Vec<&Slot> = frequent
             .into_iter()
             .filter(|s| {
-                let l = if s.side == Some(Side::N) {
-                    line_n
+                let line = if s.side == Some(Side::N) {
+                    &line_n
                 } else {
-                    line_s
+                    &line_s
                 };
-                match (l, s.median_y()) {
-                    (Some(l), Some(y)) => (y - l).abs() <= LATERAL_TOLERANCE_M,
-                    _ => false,
-                }
+                s.off_line(line)
+                    .is_some_and(|d| d.abs() <= LATERAL_TOLERANCE_M)
             })
             .filter(|s| {
                 s.velocity().is_none_or(|v| {
@@ -1356,6 +1389,99 @@ mod tests {
             ));
         }
         assert_eq!(mg.finish().len(), 2);
+    }
+
+    #[test]
+    fn a_truck_changing_lanes_in_view_is_one_vehicle_with_every_tire() {
+        // Three cameras a side, each over 22 m, a truck at 10 m/s moving
+        // 3.6 m across between x 25 and 45 (2–4 s).
+        let mut mg = Merger::new(MergeParams {
+            smooth: None,
+            ..MergeParams::default()
+        });
+        let y_at = |t: f64| {
+            if t < 2.0 {
+                1.8
+            } else if t < 4.0 {
+                1.8 * (std::f64::consts::PI * (t - 2.0) / 2.0).cos()
+            } else {
+                -1.8
+            }
+        };
+        let ranges = [(0.0, 22.0), (22.0, 44.0), (44.0, 66.0)];
+        for k in 0..170 {
+            let t = k as f64 / 30.0;
+            for (c, range) in ranges.iter().enumerate() {
+                for side in [Side::N, Side::S] {
+                    let cam = format!("{side:?}{c}");
+                    mg.push(&message(
+                        &cam,
+                        side,
+                        *range,
+                        k * FRAME,
+                        &[(c as u64 + 1, 5.0, 10.0, y_at(t))],
+                        0.01,
+                    ));
+                }
+            }
+        }
+        let passages = mg.finish();
+        assert_eq!(passages.len(), 1);
+        let p = &passages[0];
+        assert_eq!(p.summary("b").axles, 3);
+        for axle in 0..3 {
+            for side in [Side::N, Side::S] {
+                let times: Vec<i64> = p
+                    .records
+                    .iter()
+                    .filter(|r| r.axle == axle && r.side == side)
+                    .map(|r| r.time_ns)
+                    .collect();
+                let (first, last) = (times.first().copied(), times.last().copied());
+                assert!(
+                    first.is_some_and(|t| t < 600 * MS) && last.is_some_and(|t| t > 5_000 * MS),
+                    "axle {axle} {side:?}: {first:?}–{last:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_sides_line_of_tires_follows_a_lane_change() {
+        // One slot seen for 2 s in the N lane, three for 7 s after the
+        // truck has moved 3.6 m across (on t13 the S lane's cameras made
+        // most of the slots). A single line for the passage, the median
+        // slot's Y, lies in the S lane, 3.6 m off the first slot, which
+        // was dropped; the line at each time is where that slot is.
+        let slot = |bins: std::ops::Range<i64>, y: f64| {
+            let mut s = Slot {
+                side: Some(Side::N),
+                ..Slot::default()
+            };
+            for b in bins {
+                s.bins.entry(b).or_default().push(TirePoint {
+                    t: b * FRAME,
+                    x: 0.3 * b as f64,
+                    y,
+                    cov: [[0.01, 0.0], [0.0, 0.01]],
+                    sigma_t: 0.0,
+                });
+            }
+            s
+        };
+        let slots = [
+            slot(0..60, 3.0),
+            slot(100..310, -0.6),
+            slot(100..310, -0.62),
+            slot(100..310, -0.58),
+        ];
+        let refs: Vec<&Slot> = slots.iter().collect();
+        let line = side_line(&refs, Side::N);
+        for s in &slots {
+            let d = s.off_line(&line).unwrap();
+            assert!(d.abs() < 0.05, "{d}");
+        }
+        assert!(side_line(&refs, Side::S).is_empty());
     }
 
     #[test]
