@@ -8,8 +8,10 @@
 #   deploy/eval.sh [OUT]        (default out/eval; writes EVAL.md and
 #                                EVAL-t07.png at the repository root)
 #
-# Env: SCENARIOS="t07 t09" to run some only (EVAL.md then lists those);
-# CAMERAS (default all); KEEP=1 keeps every scenario's renders (large).
+# Env: SCENARIOS="t07 t09" to run some only (EVAL.md then lists those and
+# names the rest as not run); CAMERAS (default all); KEEP=1 keeps every
+# scenario's renders (large); REPORT_ONLY=1 writes EVAL.md from the
+# scenarios already in OUT (each row names the commit it was run on).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -21,13 +23,14 @@ printf '\n== building (release)\n' >&2
 cargo build --release --locked -p deckwatch-sim -p deckwatch-node -p deckwatch-aggregator \
   --bin deckwatch-sim --bin deckwatch-node --bin deckwatch-aggregator
 mkdir -p "$OUT"
-for s in $SCENARIOS; do
+[ "${REPORT_ONLY:-0}" = 1 ] || for s in $SCENARIOS; do
   start=$(date +%s)
   "$ROOT/deploy/run-scenario.sh" "$s" "$CAMERAS" "$OUT/$s" 2> "$OUT/$s.log" || {
     echo "error: $s failed; see $OUT/$s.log" >&2
     exit 1
   }
   echo "$(( $(date +%s) - start ))" > "$OUT/$s/wall_s"
+  git -C "$ROOT" rev-parse --short HEAD > "$OUT/$s/commit"
   grep -E "^(vehicles|per-frame|coverage|identity)" "$OUT/$s.log" >&2 || true
   printf '== %s done in %s s\n' "$s" "$(cat "$OUT/$s/wall_s")" >&2
   if [ "$s" = t07 ]; then cp "$OUT/$s/score.png" "$ROOT/EVAL-t07.png"; fi
@@ -42,18 +45,24 @@ desc = {}
 for line in subprocess.run([str(root / "target/release/deckwatch-sim"), "list"],
                            capture_output=True, text=True).stdout.splitlines():
     parts = line.split(None, 1)
-    if len(parts) == 2 and parts[0] in names:
+    if len(parts) == 2 and re.fullmatch(r"t\d\d", parts[0]):
         desc[parts[0]] = re.sub(r"\s{2,}\d+ frames.*$", "", parts[1]).strip()
-commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-                        capture_output=True, text=True).stdout.strip()
-rows = []
+head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                      capture_output=True, text=True).stdout.strip()
+rows, commits = [], set()
 for n in names:
     s = json.loads((out / n / "score.json").read_text())
     wall = (out / n / "wall_s").read_text().strip()
+    c = out / n / "commit"
+    run_commit = c.read_text().strip() if c.exists() else head
+    commits.add(run_commit)
     cm = lambda k: f"{100 * s[k]:.1f}"
     rows.append(f"| {n} | {desc.get(n, '')} | {s['truth_vehicles']} | {s['output_vehicles']} | "
                 f"{s['identity_switches']} | {100 * s['coverage']:.1f} | {cm('p50_m')} | {cm('p95_m')} | "
-                f"{cm('max_m')} | {cm('rms_m')} | {wall} |")
+                f"{cm('max_m')} | {cm('rms_m')} | {wall} | `{run_commit}` |")
+commit = ", ".join(sorted(commits))
+missing = [n for n in sorted(desc) if n not in names]
+not_run = ("\nNot in this run: " + ", ".join(missing) + ".\n") if missing else ""
 plot = "![t07: per-frame maximum tire error against the truck's X](EVAL-t07.png)" \
     if (root / "EVAL-t07.png").exists() else "(t07 not in this run: no plot)"
 md.write_text(f"""# Evaluation: Table 5.1 on the virtual test bridge
@@ -66,10 +75,10 @@ the **per-frame maximum over the vehicle's tires** (the thesis's Fig. 5.9
 measure), in cm; coverage is the share of truth frames with every tire of
 a vehicle estimated; wall time is the whole scenario on this machine.
 
-| scenario | description | truth vehicles | output vehicles | id switches | coverage % | p50 | p95 | max | RMS (all tires) | wall s |
-|---|---|---|---|---|---|---|---|---|---|---|
+| scenario | description | truth vehicles | output vehicles | id switches | coverage % | p50 | p95 | max | RMS (all tires) | wall s | commit |
+|---|---|---|---|---|---|---|---|---|---|---|---|
 """ + "\n".join(rows) + f"""
-
+{not_run}
 The thesis (Fig. 5.9, test 7 only) reports a maximum of 33 cm for the same
 measure, with a pretrained COCO detector and real-world trained tire model
 on its Unity renders; the figure below is the same plot for `t07` here.
