@@ -909,6 +909,28 @@ mod tests {
         assert!(s.velocity.iter().all(|(_, v)| (v[0] - 22.0).abs() < 0.5));
     }
 
+    /// A truck tire's record at `p`, off by σ times the next two normals.
+    fn noisy(
+        t: i64,
+        axle: usize,
+        side: Side,
+        p: (f64, f64),
+        sigma: f64,
+        normals: &mut impl Iterator<Item = f64>,
+    ) -> FusedRecord {
+        FusedRecord {
+            time_ns: t,
+            vehicle: 1,
+            class: "dump_truck".into(),
+            axle: axle as u32,
+            side,
+            x: p.0 + sigma * normals.next().unwrap_or(0.0),
+            y: p.1 + sigma * normals.next().unwrap_or(0.0),
+            sigma_x: sigma,
+            sigma_y: sigma,
+        }
+    }
+
     #[test]
     fn a_rigid_vehicle_is_smoothed_as_one_and_keeps_every_tire() {
         // Three axles (0, 3.6, 4.9 m behind the front) on each side, 22 m/s
@@ -936,17 +958,7 @@ mod tests {
                     if axle == 0 && side == Side::N && k < 12 {
                         x += 3.8;
                     }
-                    records.push(FusedRecord {
-                        time_ns: t,
-                        vehicle: 1,
-                        class: "dump_truck".into(),
-                        axle: axle as u32,
-                        side,
-                        x: x + sigma * next.next().unwrap_or(0.0),
-                        y: y + sigma * next.next().unwrap_or(0.0),
-                        sigma_x: sigma,
-                        sigma_y: sigma,
-                    });
+                    records.push(noisy(t, axle, side, (x, y), sigma, &mut next));
                 }
             }
         }
@@ -1029,17 +1041,7 @@ mod tests {
             for axle in 0..3 {
                 for side in [Side::N, Side::S] {
                     let (x, y) = place(k, axle, side);
-                    records.push(FusedRecord {
-                        time_ns: k * FRAME,
-                        vehicle: 1,
-                        class: "dump_truck".into(),
-                        axle: axle as u32,
-                        side,
-                        x: x + sigma * next.next().unwrap_or(0.0),
-                        y: y + sigma * next.next().unwrap_or(0.0),
-                        sigma_x: sigma,
-                        sigma_y: sigma,
-                    });
+                    records.push(noisy(k * FRAME, axle, side, (x, y), sigma, &mut next));
                 }
             }
         }
