@@ -552,23 +552,17 @@ impl NodeConfig {
                 format!("{} is not a positive number of pixels", ti.contact_sigma_px),
             );
         }
-        if !(ti.contact_sigma_cells.is_finite() && ti.contact_sigma_cells >= 0.0) {
-            return bad(
-                "tires.contact_sigma_cells",
-                format!(
-                    "{} is not a non-negative number of cells",
-                    ti.contact_sigma_cells
-                ),
-            );
-        }
-        if !(ti.second_pass_min_cell_px.is_finite() && ti.second_pass_min_cell_px >= 0.0) {
-            return bad(
+        for (key, v, unit) in [
+            ("tires.contact_sigma_cells", ti.contact_sigma_cells, "cells"),
+            (
                 "tires.second_pass_min_cell_px",
-                format!(
-                    "{} is not a non-negative number of pixels",
-                    ti.second_pass_min_cell_px
-                ),
-            );
+                ti.second_pass_min_cell_px,
+                "pixels",
+            ),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, format!("{v} is not a non-negative number of {unit}"));
+            }
         }
         if !(ti.second_pass_margin.is_finite() && (0.0..=5.0).contains(&ti.second_pass_margin)) {
             return bad(

@@ -411,19 +411,22 @@ impl Perception {
             let cell_px = self.tires.layout().cell_px(&lb);
             let mut found = Vec::new();
             for d in &tire_dets {
-                let t0 = Instant::now();
-                let mut mask = self.tires.mask(d, &raw, &lb, dims)?;
-                t.masks += ms(t0);
+                // A coarse tire's first mask is decoded only when the
+                // second look does not find it again.
+                let mut mask = None;
                 if let Some(sp) = self
                     .params
                     .second_pass
                     .filter(|sp| cell_px > sp.min_cell_px)
                 {
                     let t0 = Instant::now();
-                    if let Some(m) = self.look_again(img, &d.bbox, &sp)? {
-                        mask = Some(m);
-                    }
+                    mask = self.look_again(img, &d.bbox, &sp)?;
                     t.tire_model += ms(t0);
+                }
+                if mask.is_none() {
+                    let t0 = Instant::now();
+                    mask = self.tires.mask(d, &raw, &lb, dims)?;
+                    t.masks += ms(t0);
                 }
                 let t0 = Instant::now();
                 let cp = mask.as_ref().and_then(|m| contact_point(m, travel));
