@@ -358,6 +358,44 @@ const YAW_WINDOW_NS: i64 = 500_000_000;
 /// far apart along it (m): the axles of a truck, not the two tires of one.
 const YAW_MIN_SPREAD_M: f64 = 1.0;
 
+/// An axle's N and S tires are written at one place along the body when
+/// their own fits are within this of each other (m); farther apart, they
+/// are taken for different things and kept apart.
+const AXLE_SHARE_TOLERANCE_M: f64 = 0.3;
+
+/// An axle's N and S tires lie on one line across the body (the axle), so
+/// they share their offset along it: the weighted mean of both sides'
+/// points. Each side is seen by its own shoulder's cameras, whose contact
+/// points carry opposite errors along the deck (a camera's image x runs
+/// forwards on one shoulder and backwards on the other), so the shared
+/// offset also cancels much of what the two sides' fits each keep.
+/// `sum` and `weight` are the offset fit's weighted sums per tire and
+/// axis; `offset` has each tire's own fit and gets the shared ones.
+fn share_axles(
+    keys: &[(u32, Side)],
+    sum: &[[f64; 2]],
+    weight: &[[f64; 2]],
+    offset: &mut [[f64; 2]],
+) {
+    for (k, &(axle, side)) in keys.iter().enumerate() {
+        if side != Side::N {
+            continue;
+        }
+        let Some(j) = keys.iter().position(|&o| o == (axle, Side::S)) else {
+            continue;
+        };
+        let w = weight[k][0] + weight[j][0];
+        if weight[k][0] > 0.0
+            && weight[j][0] > 0.0
+            && (offset[k][0] - offset[j][0]).abs() <= AXLE_SHARE_TOLERANCE_M
+        {
+            let along = (sum[k][0] + sum[j][0]) / w;
+            offset[k][0] = along;
+            offset[j][0] = along;
+        }
+    }
+}
+
 /// `v` rotated by `angle` (radians).
 fn rotate(v: [f64; 2], angle: f64) -> [f64; 2] {
     let (s, c) = angle.sin_cos();
@@ -433,7 +471,8 @@ fn update_yaw(
 /// every placed tire is written at every smoothed time, its σ the
 /// reference's and its offset's in quadrature. So every tire has a point
 /// while any tire of the vehicle is seen, and each point is estimated from
-/// all of them: 6 tires seen at once weigh like 6 frames.
+/// all of them: 6 tires seen at once weigh like 6 frames. An axle's N and S
+/// tires share their offset along the body ([`share_axles`]).
 ///
 /// The body turns: after a first fit without turning, its yaw `δ(t)` from
 /// `u` is fitted to the residuals ([`update_yaw`], twice) and the offsets
@@ -532,6 +571,7 @@ pub fn smooth_rigid(
                     }
                 }
             }
+            share_axles(&keys, &sum, &weight, &mut offset);
             let g = offset[gauge];
             for o in &mut offset {
                 o[0] -= g[0];
@@ -996,6 +1036,57 @@ mod tests {
             rms(&ea)
         );
         assert!(rms(&er) < 0.03, "rigid {}", rms(&er));
+    }
+
+    #[test]
+    fn an_axles_two_tires_share_their_place_along_the_truck() {
+        // Each shoulder's cameras place their side's tires 6 cm off along
+        // the deck, N ahead and S behind; the axle's two tires on one line
+        // across the truck cancel that. A third "axle" whose N and S slots
+        // are 1 m apart along (not one axle) keeps them apart.
+        let e = normals(17, 4000);
+        let mut next = e.iter().copied();
+        let along = [0.0, -3.6, -4.9, -8.0];
+        let bias = |axle: usize, side: Side| match (axle, side) {
+            (3, Side::N) => 1.0,
+            (_, Side::N) => 0.06,
+            _ => -0.06,
+        };
+        let place = |k: i64, axle: usize, side: Side| {
+            let (x, y) = truth(k * FRAME);
+            let dy = if side == Side::N { 1.2 } else { -1.2 };
+            (x + along[axle], y + dy)
+        };
+        let mut records = Vec::new();
+        for k in 0..120i64 {
+            for axle in 0..4 {
+                for side in [Side::N, Side::S] {
+                    let (x, y) = place(k, axle, side);
+                    let p = (x + bias(axle, side), y);
+                    records.push(noisy(k * FRAME, axle, side, p, 0.02, &mut next));
+                }
+            }
+        }
+        let s = smooth_passage(&records, [22.0, 0.0], FRAME, &SmoothParams::default());
+        assert_eq!(s.records.len(), 120 * 8);
+        for axle in 0..4 {
+            for side in [Side::N, Side::S] {
+                let ex: Vec<f64> = s
+                    .records
+                    .iter()
+                    .filter(|r| r.axle as usize == axle && r.side == side)
+                    .map(|r| r.x - place(r.time_ns / FRAME, axle, side).0)
+                    .collect();
+                let mean = ex.iter().sum::<f64>() / ex.len() as f64;
+                // The gauge tire's bias moves every tire alike: compare
+                // with what the fit kept for the N and S tires apart.
+                let want = if axle == 3 { bias(axle, side) } else { 0.0 };
+                assert!(
+                    (mean - want).abs() < 0.02,
+                    "axle {axle} {side:?}: mean along error {mean:.3} m, want {want}"
+                );
+            }
+        }
     }
 
     #[test]
