@@ -30,6 +30,9 @@ struct CameraRun {
     /// Per 10 m of ground distance: (pixel error px, world error m) of
     /// each point.
     errors: std::collections::BTreeMap<u32, Vec<(f64, f64)>>,
+    /// Per 10 m of ground distance: the signed errors (du, dv px; ex, ey
+    /// m) of each point, for the biases.
+    signed: std::collections::BTreeMap<u32, Vec<[f64; 4]>>,
     timings: Vec<deckwatch_proto::message::StageTimings>,
 }
 
@@ -56,15 +59,22 @@ impl CameraRun {
             let errs = self.errors.get(bin).cloned().unwrap_or_default();
             let px: Vec<f64> = errs.iter().map(|e| e.0).collect();
             let world: Vec<f64> = errs.iter().map(|e| e.1).collect();
+            let signed = self.signed.get(bin).cloned().unwrap_or_default();
+            let mean =
+                |i: usize| signed.iter().map(|s| s[i]).sum::<f64>() / signed.len().max(1) as f64;
             eprintln!(
-                "  {:>2}–{:<2} m: {h}/{n} in the 90 % ellipse ({:.1} %); pixel error p50 {:.2} p95 {:.2} px; world error p50 {:.3} p95 {:.3} m",
+                "  {:>2}–{:<2} m: {h}/{n} in the 90 % ellipse ({:.1} %); pixel error p50 {:.2} p95 {:.2} px, mean ({:+.2}, {:+.2}) px; world error p50 {:.3} p95 {:.3} m, mean ({:+.3}, {:+.3}) m",
                 bin * 10,
                 bin * 10 + 10,
                 100.0 * *h as f64 / (*n).max(1) as f64,
                 percentile(px.clone(), 0.5),
                 percentile(px, 0.95),
+                mean(0),
+                mean(1),
                 percentile(world.clone(), 0.5),
                 percentile(world, 0.95),
+                mean(2),
+                mean(3),
             );
         }
     }
@@ -90,6 +100,7 @@ fn run_camera(cam: u32) -> CameraRun {
         world_err_30: Vec::new(),
         honest: Default::default(),
         errors: Default::default(),
+        signed: Default::default(),
         timings: Vec::new(),
     };
     for k in 0..stream.frame_count() {
@@ -141,6 +152,10 @@ fn run_camera(cam: u32) -> CameraRun {
                 }
                 let bin = (ground / 10.0) as u32;
                 run.errors.entry(bin).or_default().push((d, ex.hypot(ey)));
+                run.signed
+                    .entry(bin)
+                    .or_default()
+                    .push([r.pixel[0] - u, r.pixel[1] - v, ex, ey]);
                 if ground <= 30.0 {
                     run.world_err_30.push(ex.hypot(ey));
                 }
