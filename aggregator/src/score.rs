@@ -13,6 +13,10 @@
 //! - **Per-frame maximum tire error**: for each (output time, output
 //!   vehicle), the largest error over its tires, with the truth vehicle's
 //!   X there (mean of its tires) — Fig. 5.9's axes; p50, p95, max, RMS.
+//!   With a covered stretch of deck (`covered_x`), only the times the
+//!   truth vehicle is wholly on it are scored (errors, RMS and identity
+//!   switches): a few cameras are not answerable for the deck they do not
+//!   see.
 //! - **Coverage**: of the truth frames in which a vehicle is wholly on the
 //!   covered deck (every tire within `covered_x`), the share in which every
 //!   one of its tires has an output point within half a frame.
@@ -156,8 +160,18 @@ pub fn score(truth: &[TruthRecord], output: &[FusedRecord], params: &ScoreParams
             continue;
         };
         let v = &tv[&tid];
+        let xs: Vec<f64> = v
+            .tires
+            .values()
+            .filter_map(|tr| interpolate(tr, t).map(|(x, _)| x))
+            .collect();
+        // On a stretch of deck, only the times the vehicle is wholly on it.
+        if let Some((a, b)) = params.covered_x {
+            if !xs.iter().all(|x| (a..=b).contains(x)) {
+                continue;
+            }
+        }
         let mut worst: Option<f64> = None;
-        let mut xs = Vec::new();
         let mut n = 0;
         for r in pts {
             let Some((x, y)) = v
@@ -171,11 +185,6 @@ pub fn score(truth: &[TruthRecord], output: &[FusedRecord], params: &ScoreParams
             all.push(e);
             worst = Some(worst.map_or(e, |w: f64| w.max(e)));
             n += 1;
-        }
-        for tr in v.tires.values() {
-            if let Some((x, _)) = interpolate(tr, t) {
-                xs.push(x);
-            }
         }
         if let Some(w) = worst {
             frames.push(FrameError {
@@ -422,6 +431,11 @@ mod tests {
         };
         let s = score(&gt, &out, &p);
         assert!(s.covered_truth_frames < 60 && s.covered_truth_frames > 0);
+        // Vehicle 1 (10 m on) is never wholly in 35..60: its 4 cm are not
+        // scored, nor its switch; vehicle 2's exact frames are.
+        assert!(s.scored_frames > 0 && s.scored_frames <= 10);
+        assert!(s.max_m < 1e-9, "{}", s.max_m);
+        assert_eq!(s.identity_switches, 0);
         assert!(s.table().contains("identity switches"));
     }
 }
