@@ -64,7 +64,12 @@ pub struct PipelineParams {
     /// prototype cells: the mask is decoded from prototypes at a quarter
     /// of the tire model's input, so a cell spans `4 / scale` image pixels
     /// of the vehicle crop, 20 px for a crop 800 px wide into a 160 px
-    /// input). The two add in quadrature.
+    /// input). The two add in quadrature. With the defaults (1.5 px, 1
+    /// cell), on the recorded end-to-end runs of `t07`, `t09` and `t13`,
+    /// 92–98 % of the points within 10 m of a camera are in their 90 %
+    /// ellipse (with 1 px and 0.3 cells, 59–67 %: the near tires' masks
+    /// are off by tens of pixels), 96–100 % at 10–40 m, 81–91 % at
+    /// 40–50 m.
     pub contact_sigma_cells: f64,
     /// A second, closer look at each tire whose mask is coarse
     /// ([`SecondPass`]); `None` keeps the vehicle crop's masks.
@@ -90,8 +95,8 @@ impl Default for PipelineParams {
             tires: DecodeParams::default(),
             deepsort: DeepSortParams::default(),
             crop_margin: 0.1,
-            contact_sigma_px: 1.0,
-            contact_sigma_cells: 0.3,
+            contact_sigma_px: 1.5,
+            contact_sigma_cells: 1.0,
             second_pass: Some(SecondPass::default()),
             tire_gate: 0.6,
             near_side_only: true,

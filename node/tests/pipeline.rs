@@ -15,6 +15,10 @@ use deckwatch_proto::SyncState;
 use deckwatch_sim::record::pixel_truth;
 use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
 
+/// The dump truck's tire radius (m): a reported tire within that of the
+/// truth in the image is the one found.
+const TIRE_RADIUS_M: f64 = 0.52;
+
 /// One camera of `t07` through the pipeline, scored against the truth.
 struct CameraRun {
     tracks: std::collections::BTreeSet<u64>,
@@ -86,6 +90,7 @@ fn run_camera(cam: u32) -> CameraRun {
     let mut stream = DecodedStream::new("t07", cam, DEFAULT_SWAY_DEG);
     let rig = stream.rig.clone();
     let motions = stream.motions.clone();
+    let fx = rig.camera_config().intrinsics.fx;
     let mut pipeline = Pipeline::new(
         rig.camera_config(),
         vehicles,
@@ -134,7 +139,11 @@ fn run_camera(cam: u32) -> CameraRun {
                 .iter()
                 .map(|r| ((r.pixel[0] - u).hypot(r.pixel[1] - v), r))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
-            let Some((d, r)) = best.filter(|b| b.0 <= 15.0) else {
+            // Found: a reported tire within the tire's own radius in the
+            // image (a fixed 15 px hid the near tires' worst points, which
+            // are tens of pixels off), and at least 15 px far away.
+            let radius_px = (fx * TIRE_RADIUS_M / p.depth_m).max(15.0);
+            let Some((d, r)) = best.filter(|b| b.0 <= radius_px) else {
                 continue;
             };
             run.found += 1;
