@@ -393,7 +393,9 @@ fn assert_bars(o: &Outcome, vehicles: usize) {
 #[test]
 #[ignore = "the end-to-end accuracy bars are not met yet; run with --ignored"]
 fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
-    assert_bars(&run_t07_cameras_4_and_6(), 1);
+    // The pair at X = 26 m sees whole trucks on X 26–70 m; coverage of the
+    // whole run (a third of it) would fail whatever the merge did.
+    assert_bars(&run_chain("t07", &[4, 6], Some((26.0, 70.0))), 1);
 }
 
 #[test]
