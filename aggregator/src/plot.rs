@@ -292,6 +292,7 @@ mod tests {
             p95_m: q(0.95).unwrap_or(0.0),
             max_m: e.last().copied().unwrap_or(0.0),
             rms_m: 0.0,
+            in_ellipse_90: 0.9,
             coverage: 1.0,
             covered_truth_frames: frames.len(),
             identity_switches: 0,

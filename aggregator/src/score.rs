@@ -73,6 +73,11 @@ pub struct Score {
     pub max_m: f64,
     /// RMS of every scored tire error (m).
     pub rms_m: f64,
+    /// Share of the scored tire points whose error lies within their
+    /// published 90 % ellipse (σX, σY: squared Mahalanobis distance below
+    /// 4.61, the χ²(2) 90 % quantile): near 0.9 when the σ are honest,
+    /// what a digital twin weighting by them needs.
+    pub in_ellipse_90: f64,
     pub coverage: f64,
     pub covered_truth_frames: usize,
     pub identity_switches: usize,
@@ -80,6 +85,9 @@ pub struct Score {
 }
 
 type TireKey = (u32, Side);
+
+/// The χ²(2) 90 % quantile.
+const CHI2_2_90: f64 = 4.61;
 
 /// Truth of one vehicle: per tire, its (time, x, y) in time order.
 #[derive(Debug, Default)]
@@ -155,6 +163,7 @@ pub fn score(truth: &[TruthRecord], output: &[FusedRecord], params: &ScoreParams
     // Per-frame errors.
     let mut frames = Vec::new();
     let mut all = Vec::new();
+    let mut honest = 0usize;
     for (&(ov, t), pts) in &out {
         let Some(&tid) = matched.get(&ov) else {
             continue;
@@ -183,6 +192,10 @@ pub fn score(truth: &[TruthRecord], output: &[FusedRecord], params: &ScoreParams
             };
             let e = (x - r.x).hypot(y - r.y);
             all.push(e);
+            let m2 = ((r.x - x) / r.sigma_x).powi(2) + ((r.y - y) / r.sigma_y).powi(2);
+            if m2 < CHI2_2_90 {
+                honest += 1;
+            }
             worst = Some(worst.map_or(e, |w: f64| w.max(e)));
             n += 1;
         }
@@ -272,6 +285,11 @@ pub fn score(truth: &[TruthRecord], output: &[FusedRecord], params: &ScoreParams
         p95_m: quantile(&sorted, 0.95),
         max_m: sorted.last().copied().unwrap_or(0.0),
         rms_m: rms,
+        in_ellipse_90: if all.is_empty() {
+            0.0
+        } else {
+            honest as f64 / all.len() as f64
+        },
         coverage: if covered_frames == 0 {
             0.0
         } else {
@@ -332,6 +350,11 @@ impl Score {
             &mut s,
             "tire error RMS",
             format!("{:.1} cm", self.rms_m * 100.0),
+        );
+        row(
+            &mut s,
+            "tire points in their 90 % ellipse",
+            format!("{:.1} %", self.in_ellipse_90 * 100.0),
         );
         s
     }
@@ -406,6 +429,18 @@ mod tests {
         // Every truth frame but the last has an output within half a frame.
         assert_eq!(s.covered_truth_frames, 30);
         assert!((s.coverage - 29.0 / 30.0).abs() < 1e-12, "{}", s.coverage);
+    }
+
+    #[test]
+    fn the_share_of_points_in_their_ellipse_tells_honest_sigmas() {
+        let gt = truth(30, 1, 10.0);
+        let times: Vec<i64> = (0..30).map(|k| k * FRAME).collect();
+        // σ 5 cm: 4 cm off is inside the 90 % ellipse, 20 cm is not.
+        let near = score(&gt, &output(&times, 1, 10.0, 0.04), &ScoreParams::default());
+        assert_eq!(near.in_ellipse_90, 1.0);
+        let far = score(&gt, &output(&times, 1, 10.0, 0.2), &ScoreParams::default());
+        assert_eq!(far.in_ellipse_90, 0.0);
+        assert!(far.table().contains("in their 90 % ellipse"));
     }
 
     #[test]
