@@ -11,7 +11,10 @@
 # Env: SCENARIOS="t07 t09" to run some only (EVAL.md then lists those and
 # names the rest as not run); CAMERAS (default all); KEEP=1 keeps every
 # scenario's renders (large); REPORT_ONLY=1 writes EVAL.md from the
-# scenarios already in OUT (each row names the commit it was run on).
+# scenarios already in OUT (each row names the commit it was run on);
+# with RESCORE=1 too, their fused outputs are scored again first by this
+# checkout's `deckwatch-aggregator score` (the score changed, the runs
+# did not).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -37,6 +40,18 @@ mkdir -p "$OUT"
   if [ "${KEEP:-0}" != 1 ]; then rm -rf "$OUT/$s/render/cam"*; fi
 done
 
+if [ "${REPORT_ONLY:-0}" = 1 ] && [ "${RESCORE:-0}" = 1 ]; then
+  for s in $SCENARIOS; do
+    "$ROOT/target/release/deckwatch-aggregator" score --truth "$OUT/$s/render/truth.csv" \
+      --output "$OUT/$s/fused/tires.csv" --json "$OUT/$s/score.json" \
+      --plot "$OUT/$s/score.png" > "$OUT/$s/rescore.log" 2>&1 || {
+      echo "error: scoring $s failed; see $OUT/$s/rescore.log" >&2
+      exit 1
+    }
+    if [ "$s" = t07 ]; then cp "$OUT/$s/score.png" "$ROOT/EVAL-t07.png"; fi
+  done
+fi
+
 python3 - "$OUT" "$ROOT/EVAL.md" "$CAMERAS" $SCENARIOS <<'PY'
 import json, pathlib, re, subprocess, sys
 out, md, cameras, names = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3], sys.argv[4:]
@@ -57,9 +72,10 @@ for n in names:
     run_commit = c.read_text().strip() if c.exists() else head
     commits.add(run_commit)
     cm = lambda k: f"{100 * s[k]:.1f}"
+    honest = f"{100 * s['in_ellipse_90']:.1f}" if "in_ellipse_90" in s else "–"
     rows.append(f"| {n} | {desc.get(n, '')} | {s['truth_vehicles']} | {s['output_vehicles']} | "
                 f"{s['identity_switches']} | {100 * s['coverage']:.1f} | {cm('p50_m')} | {cm('p95_m')} | "
-                f"{cm('max_m')} | {cm('rms_m')} | {wall} | `{run_commit}` |")
+                f"{cm('max_m')} | {cm('rms_m')} | {honest} | {wall} | `{run_commit}` |")
 commit = ", ".join(sorted(commits))
 missing = [n for n in sorted(desc) if n not in names]
 not_run = ("\nNot in this run: " + ", ".join(missing) + ".\n") if missing else ""
@@ -73,10 +89,13 @@ at full speed by its own `deckwatch-node`, merged by `deckwatch-aggregator`
 over Zenoh on loopback, scored by `deckwatch-aggregator score`. Errors are
 the **per-frame maximum over the vehicle's tires** (the thesis's Fig. 5.9
 measure), in cm; coverage is the share of truth frames with every tire of
-a vehicle estimated; wall time is the whole scenario on this machine.
+a vehicle estimated; "in 90 % ellipse" is the share of all tire points
+whose error lies within the 90 % ellipse of their published σX, σY (about
+90 when the σ are honest); wall time is the whole scenario on this
+machine.
 
-| scenario | description | truth vehicles | output vehicles | id switches | coverage % | p50 | p95 | max | RMS (all tires) | wall s | commit |
-|---|---|---|---|---|---|---|---|---|---|---|---|
+| scenario | description | truth vehicles | output vehicles | id switches | coverage % | p50 | p95 | max | RMS (all tires) | in 90 % ellipse % | wall s | commit |
+|---|---|---|---|---|---|---|---|---|---|---|---|---|
 """ + "\n".join(rows) + f"""
 {not_run}
 The thesis (Fig. 5.9, test 7 only) reports a maximum of 33 cm for the same
