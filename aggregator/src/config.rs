@@ -58,6 +58,9 @@ pub struct MergeSection {
     /// A vehicle unseen this long has left the bridge.
     pub idle_s: f64,
     pub min_slot_hits: usize,
+    /// The contact points' systematic error (1σ, m), added to every
+    /// written σ ([`MergeParams::systematic_sigma_m`]).
+    pub systematic_sigma_m: f64,
 }
 
 impl Default for MergeSection {
@@ -69,6 +72,7 @@ impl Default for MergeSection {
             period_s: m.period_ns as f64 * 1e-9,
             idle_s: m.idle_ns as f64 * 1e-9,
             min_slot_hits: m.min_slot_hits,
+            systematic_sigma_m: m.systematic_sigma_m,
         }
     }
 }
@@ -193,6 +197,7 @@ impl AggregatorConfig {
             ("merge.slot_gate_m", self.merge.slot_gate_m),
             ("merge.period_s", self.merge.period_s),
             ("merge.idle_s", self.merge.idle_s),
+            ("merge.systematic_sigma_m", self.merge.systematic_sigma_m),
             ("smooth.accel_psd", self.smooth.accel_psd),
             ("smooth.max_gap_s", self.smooth.max_gap_s),
             ("smooth.gate_chi2", self.smooth.gate_chi2),
@@ -243,6 +248,7 @@ impl AggregatorConfig {
                 velocity_sigma: self.smooth.velocity_sigma_m_s,
                 rigid: self.smooth.rigid,
             }),
+            systematic_sigma_m: self.merge.systematic_sigma_m,
         }
     }
 }

@@ -53,6 +53,9 @@ use crate::smooth::{smooth_passage, SmoothParams};
 /// (the closest axles of a tandem are about 1.3 m apart).
 const AXLE_GAP_M: f64 = 0.7;
 
+/// The default [`MergeParams::systematic_sigma_m`] (m).
+pub const SYSTEMATIC_SIGMA_M: f64 = 0.03;
+
 /// How far off its side's line of tires a slot may be (m).
 const LATERAL_TOLERANCE_M: f64 = 0.4;
 
@@ -98,6 +101,12 @@ pub struct MergeParams {
     /// Smoothing of completed passages; `None`: the fused points as they
     /// are.
     pub smooth: Option<SmoothParams>,
+    /// The contact points' systematic error (1σ, m, each axis), added in
+    /// quadrature to every written point's σ: the fused σ shrinks with
+    /// every camera and frame averaged, the cameras' common bias does not
+    /// (a mask's reach into the road, `node/README.md`), and a digital twin
+    /// weighting by the σ needs them honest.
+    pub systematic_sigma_m: f64,
 }
 
 impl Default for MergeParams {
@@ -109,6 +118,7 @@ impl Default for MergeParams {
             idle_ns: 2_000_000_000,
             min_slot_hits: 3,
             smooth: Some(SmoothParams::default()),
+            systematic_sigma_m: SYSTEMATIC_SIGMA_M,
         }
     }
 }
@@ -1008,13 +1018,18 @@ impl Merger {
         v.v = v.passage_velocity();
         self.bindings.retain(|_, id| *id != v.id);
         let fused = v.records(&self.params);
-        let (records, velocities) = match &self.params.smooth {
+        let (mut records, velocities) = match &self.params.smooth {
             Some(sp) => {
                 let s = smooth_passage(&fused, v.v, self.params.period_ns, sp);
                 (s.records, s.velocity)
             }
             None => (fused, Vec::new()),
         };
+        let floor = self.params.systematic_sigma_m.powi(2);
+        for r in &mut records {
+            r.sigma_x = (r.sigma_x * r.sigma_x + floor).sqrt();
+            r.sigma_y = (r.sigma_y * r.sigma_y + floor).sqrt();
+        }
         Passage {
             vehicle: v.id,
             class: v.class(),
@@ -1176,6 +1191,35 @@ mod tests {
         assert_eq!(m.speed_profile.len(), 4, "every half second of 2 s");
         assert_eq!(m.cameras, ["a", "b"]);
         assert_eq!(m.points as usize, p.records.len());
+    }
+
+    #[test]
+    fn every_written_sigma_carries_the_systematic_floor() {
+        let run = |systematic_sigma_m: f64| {
+            let mut mg = Merger::new(MergeParams {
+                systematic_sigma_m,
+                ..MergeParams::default()
+            });
+            for k in 0..60 {
+                mg.push(&message(
+                    "a",
+                    Side::N,
+                    (0.0, 80.0),
+                    k * FRAME,
+                    &[(1, 10.0, 22.0, -1.8)],
+                    0.02,
+                ));
+            }
+            mg.finish().remove(0).records
+        };
+        let (bare, floored) = (run(0.0), run(0.05));
+        assert_eq!(bare.len(), floored.len());
+        for (a, b) in bare.iter().zip(&floored) {
+            assert_eq!((a.time_ns, a.x, a.y), (b.time_ns, b.x, b.y));
+            for (s0, s1) in [(a.sigma_x, b.sigma_x), (a.sigma_y, b.sigma_y)] {
+                assert!((s1 * s1 - s0 * s0 - 0.0025).abs() < 1e-12, "{s0} → {s1}");
+            }
+        }
     }
 
     #[test]
