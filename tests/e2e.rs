@@ -119,18 +119,17 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
     let port = free_port();
     let agg_out = dir.path().join("agg");
     let agg_cfg = dir.path().join("aggregator.toml");
-    std::fs::write(
-        &agg_cfg,
+    let agg_toml = |out: &Path| {
         format!(
-            "[aggregator]\nbridge = \"{bridge}\"\ncameras = [{}]\nout = \"{}\"\n[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n[log]\nformat = \"json\"\n",
+            "[aggregator]\nbridge = \"{bridge}\"\ncameras = [{}]\nout = \"{}\"\nrecord_messages = true\n[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n[log]\nformat = \"json\"\n",
             cams.iter()
                 .map(|c| format!("\"{}\"", c.camera))
                 .collect::<Vec<_>>()
                 .join(", "),
-            agg_out.display()
-        ),
-    )
-    .unwrap();
+            out.display()
+        )
+    };
+    std::fs::write(&agg_cfg, agg_toml(&agg_out)).unwrap();
     // A subscriber to the aggregator's fused outputs, as a digital twin
     // would be: it connects to the aggregator like the nodes.
     let sub_cfg = {
@@ -239,6 +238,28 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
 
     let truth = read_truth(&out.join("truth.csv")).unwrap();
     let fused = read_fused(&agg_out.join("tires.csv")).unwrap();
+    // The aggregator recorded what it received; merged again offline, the
+    // same points.
+    let offline = dir.path().join("agg-offline");
+    let offline_cfg = dir.path().join("aggregator-offline.toml");
+    std::fs::write(&offline_cfg, agg_toml(&offline)).unwrap();
+    let merged = Command::new(&aggregator)
+        .args(["merge", "--config"])
+        .arg(&offline_cfg)
+        .arg("--messages")
+        .arg(agg_out.join("messages.jsonl"))
+        .output()
+        .unwrap();
+    assert!(
+        merged.status.success(),
+        "{}",
+        String::from_utf8_lossy(&merged.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(offline.join("tires.csv")).unwrap(),
+        std::fs::read_to_string(agg_out.join("tires.csv")).unwrap(),
+        "the offline merge of the recorded messages"
+    );
     let passages = std::fs::read_to_string(agg_out.join("passages.csv")).unwrap();
     let published = Published {
         tires: fused_tires

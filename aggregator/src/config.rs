@@ -25,6 +25,11 @@ pub struct AggregatorSection {
     pub cameras: Vec<String>,
     /// Output directory: `tires.csv` (fused long table), `passages.csv`.
     pub out: PathBuf,
+    /// Also write every camera message received, as it came, to
+    /// `<out>/messages.jsonl`, for `deckwatch-aggregator merge`: the merge
+    /// run again offline (after a change to it, or to look into a run).
+    #[serde(default)]
+    pub record_messages: bool,
 }
 
 /// `[align]`.

@@ -16,10 +16,13 @@
 //! | `deckwatch/<bridge>/fused/tires` | [`FusedTiresMessage`]s (the passage's points, in parts) |
 //! | `deckwatch/<bridge>/fused/vehicles` | the [`PassageMessage`], after its points |
 //!
+//! | `<out>/messages.jsonl` | with `record_messages`: every camera message as it arrived, for [`merge_file`] |
+//!
 //! Files are flushed passage by passage (the per-passage files are written
 //! whole, under a temporary name, then renamed). On shutdown what is still
 //! buffered is released and written before [`run`] returns: nothing
-//! accepted is lost.
+//! accepted is lost. [`merge_file`] runs the same alignment and merge
+//! offline on recorded messages (`deckwatch-aggregator merge`).
 
 use std::future::Future;
 use std::io::Write;
@@ -123,11 +126,37 @@ struct Outputs {
     tires: FusedWriter,
     passages: Appender,
     jsonl: Appender,
-    publishers: Publishers,
+    /// `None` offline ([`merge_file`]).
+    publishers: Option<Publishers>,
+    /// `<out>/messages.jsonl` when `record_messages`.
+    recorder: Option<Appender>,
     report: Report,
 }
 
 impl Outputs {
+    /// The output files of `cfg` (created empty; `messages.jsonl` too when
+    /// `record` is set).
+    fn create(cfg: &AggregatorConfig, record: bool) -> Result<Self> {
+        let out = &cfg.aggregator.out;
+        let dir = out.join("passages");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        Ok(Self {
+            bridge: cfg.aggregator.bridge.clone(),
+            period_ns: cfg.merge_params().period_ns,
+            tires: FusedWriter::create(&out.join("tires.csv"))?,
+            passages: Appender::create(out.join("passages.csv"), Some(PASSAGES_HEADER))?,
+            jsonl: Appender::create(out.join("passages.jsonl"), None)?,
+            publishers: None,
+            recorder: if record {
+                Some(Appender::create(out.join("messages.jsonl"), None)?)
+            } else {
+                None
+            },
+            report: Report::default(),
+            dir,
+        })
+    }
+
     fn write(&mut self, done: Vec<Passage>) -> Result<()> {
         for p in done {
             let m = p.summary(&self.bridge);
@@ -162,24 +191,122 @@ impl Outputs {
     }
 
     fn publish(&mut self, p: &Passage, m: &PassageMessage) -> Result<()> {
+        let Some(publishers) = &self.publishers else {
+            return Ok(());
+        };
         let points: Vec<FusedPoint> = p.records.iter().map(FusedPoint::from).collect();
         let zerr = |e: zenoh::Error| anyhow!("publishing vehicle {}: {e}", p.vehicle);
         for part in FusedTiresMessage::split(&self.bridge, p.vehicle, &p.class, &points) {
-            self.publishers
-                .tires
-                .put(part.encode())
-                .wait()
-                .map_err(zerr)?;
+            publishers.tires.put(part.encode()).wait().map_err(zerr)?;
             self.report.published += 1;
         }
-        self.publishers
-            .vehicles
-            .put(m.encode())
-            .wait()
-            .map_err(zerr)?;
+        publishers.vehicles.put(m.encode()).wait().map_err(zerr)?;
         self.report.published += 1;
         Ok(())
     }
+
+    /// One message as it arrived (`arrived_ns` on the run's clock): recorded,
+    /// decoded, aligned, merged; completed passages written.
+    fn message(
+        &mut self,
+        chain: &mut Chain,
+        key: &str,
+        bytes: &[u8],
+        arrived_ns: i64,
+    ) -> Result<()> {
+        self.report.messages += 1;
+        if let Some(r) = &mut self.recorder {
+            r.line(&String::from_utf8_lossy(bytes))?;
+        }
+        match TiresMessage::decode(key, bytes) {
+            Ok(m) => match chain.aligner.push(m, arrived_ns) {
+                Ok(ev) => chain.handle(ev),
+                Err(late) => {
+                    self.report.late_messages += 1;
+                    tracing::warn!(camera = %late.camera, frame = late.frame, "late message dropped");
+                }
+            },
+            Err(e) => {
+                self.report.bad_messages += 1;
+                tracing::warn!(error = %e, "message refused");
+            }
+        }
+        self.poll(chain, arrived_ns)
+    }
+
+    /// Releases what the clock `now_ns` allows and writes what completed.
+    fn poll(&mut self, chain: &mut Chain, now_ns: i64) -> Result<()> {
+        let ev = chain.aligner.poll(now_ns);
+        chain.handle(ev);
+        let done = chain.merger.poll(chain.released_ns);
+        self.write(done)
+    }
+
+    /// Releases and writes everything still buffered.
+    fn finish(&mut self, chain: &mut Chain) -> Result<()> {
+        let ev = chain.aligner.finish();
+        chain.handle(ev);
+        let done = chain.merger.finish();
+        self.write(done)
+    }
+}
+
+/// Alignment and merge, the same live and offline.
+struct Chain {
+    aligner: Aligner,
+    merger: Merger,
+    /// The newest GPS time released to the merge.
+    released_ns: i64,
+}
+
+impl Chain {
+    fn new(cfg: &AggregatorConfig) -> Self {
+        Self {
+            aligner: Aligner::new(cfg.align_params()),
+            merger: Merger::new(cfg.merge_params()),
+            released_ns: i64::MIN,
+        }
+    }
+
+    fn handle(&mut self, events: Vec<Event>) {
+        for e in events {
+            match e {
+                Event::Message(m) => {
+                    self.released_ns = self.released_ns.max(m.gps_ns);
+                    self.merger.push(&m);
+                }
+                Event::CameraDown { camera } => {
+                    tracing::warn!(camera = %camera, "camera silent: marked down")
+                }
+                Event::CameraUp { camera } => tracing::info!(camera = %camera, "camera back"),
+            }
+        }
+    }
+}
+
+/// The merge run offline on camera messages recorded by `run`
+/// (`record_messages`: `<out>/messages.jsonl`, one message per line, in
+/// the order they arrived), into `cfg`'s output directory: the same files
+/// as `run` writes, nothing published. Each message stands one
+/// millisecond after the one before (the recording keeps no arrival
+/// times; they only decide when a silent camera stops holding time back).
+/// A line that is not a message is counted and logged with its number.
+pub fn merge_file(cfg: &AggregatorConfig, messages: &std::path::Path) -> Result<Report> {
+    let text = std::fs::read_to_string(messages)
+        .with_context(|| format!("reading {}", messages.display()))?;
+    let mut outputs = Outputs::create(cfg, false)?;
+    let mut chain = Chain::new(cfg);
+    let name = messages.display().to_string();
+    for (i, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let key = format!("{name}:{}", i + 1);
+        outputs.message(&mut chain, &key, line.as_bytes(), i as i64 * 1_000_000)?;
+    }
+    outputs.finish(&mut chain)?;
+    Ok(outputs.report)
 }
 
 /// Runs until `shutdown` resolves.
@@ -188,11 +315,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<Report> {
     let out = &cfg.aggregator.out;
-    let dir = out.join("passages");
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let tires = FusedWriter::create(&out.join("tires.csv"))?;
-    let passages = Appender::create(out.join("passages.csv"), Some(PASSAGES_HEADER))?;
-    let jsonl = Appender::create(out.join("passages.jsonl"), None)?;
+    let mut outputs = Outputs::create(&cfg, cfg.aggregator.record_messages)?;
 
     let session = zenoh::open(zenoh_config(&cfg.zenoh)?)
         .await
@@ -209,20 +332,10 @@ pub async fn run(
                 .map_err(|e| anyhow!("declaring the publisher {key}: {e}"))
         }
     };
-    let publishers = Publishers {
+    outputs.publishers = Some(Publishers {
         tires: publisher(fused_tires_key(bridge)).await?,
         vehicles: publisher(fused_vehicles_key(bridge)).await?,
-    };
-    let mut outputs = Outputs {
-        bridge: bridge.clone(),
-        dir,
-        period_ns: cfg.merge_params().period_ns,
-        tires,
-        passages,
-        jsonl,
-        publishers,
-        report: Report::default(),
-    };
+    });
     let key = all_tires_key(bridge);
     let (tx, rx) = mpsc::channel::<(String, Vec<u8>, Instant)>();
     let subscriber = session
@@ -240,27 +353,9 @@ pub async fn run(
 
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
-    let align = cfg.align_params();
-    let merge = cfg.merge_params();
+    let mut chain = Chain::new(&cfg);
     let worker = tokio::task::spawn_blocking(move || -> Result<Report> {
         let start = Instant::now();
-        let mut aligner = Aligner::new(align);
-        let mut merger = Merger::new(merge);
-        let mut released_ns = i64::MIN;
-        let handle = |events: Vec<Event>, merger: &mut Merger, released_ns: &mut i64| {
-            for e in events {
-                match e {
-                    Event::Message(m) => {
-                        *released_ns = (*released_ns).max(m.gps_ns);
-                        merger.push(&m);
-                    }
-                    Event::CameraDown { camera } => {
-                        tracing::warn!(camera = %camera, "camera silent: marked down")
-                    }
-                    Event::CameraUp { camera } => tracing::info!(camera = %camera, "camera back"),
-                }
-            }
-        };
         loop {
             let stopping = s2.load(Ordering::Relaxed);
             let got = if stopping {
@@ -268,36 +363,18 @@ pub async fn run(
             } else {
                 rx.recv_timeout(Duration::from_millis(100)).ok()
             };
-            let now = start.elapsed().as_nanos() as i64;
-            if let Some((key, bytes, arrived)) = &got {
-                outputs.report.messages += 1;
-                match TiresMessage::decode(key, bytes) {
-                    Ok(m) => {
-                        let at = arrived.duration_since(start).as_nanos() as i64;
-                        match aligner.push(m, at) {
-                            Ok(ev) => handle(ev, &mut merger, &mut released_ns),
-                            Err(late) => {
-                                outputs.report.late_messages += 1;
-                                tracing::warn!(camera = %late.camera, frame = late.frame, "late message dropped");
-                            }
-                        }
-                    }
-                    Err(e) => {
-                        outputs.report.bad_messages += 1;
-                        tracing::warn!(error = %e, "message refused");
-                    }
+            match &got {
+                Some((key, bytes, arrived)) => {
+                    let at = arrived.duration_since(start).as_nanos() as i64;
+                    outputs.message(&mut chain, key, bytes, at)?;
                 }
+                None => outputs.poll(&mut chain, start.elapsed().as_nanos() as i64)?,
             }
-            let ev = aligner.poll(now);
-            handle(ev, &mut merger, &mut released_ns);
-            outputs.write(merger.poll(released_ns))?;
             if stopping && got.is_none() {
                 break;
             }
         }
-        let ev = aligner.finish();
-        handle(ev, &mut merger, &mut released_ns);
-        outputs.write(merger.finish())?;
+        outputs.finish(&mut chain)?;
         Ok(outputs.report)
     });
     shutdown.await;

@@ -30,6 +30,15 @@ enum Command {
         #[arg(long)]
         config: PathBuf,
     },
+    /// Merge camera messages recorded by `run` (`record_messages`) again,
+    /// offline, into the config's output directory (nothing published).
+    Merge {
+        #[arg(long)]
+        config: PathBuf,
+        /// The recorded messages (JSON lines, in arrival order).
+        #[arg(long)]
+        messages: PathBuf,
+    },
     /// Check a config; print it resolved, or the error (exit 2).
     CheckConfig { file: PathBuf },
     /// Score a fused output (tires.csv) against ground truth (truth.csv).
@@ -100,6 +109,21 @@ fn run(cli: Cli) -> Result<()> {
                 .build()
                 .context("starting the async runtime")?;
             rt.block_on(daemon::run(cfg, daemon::signals()))?;
+            Ok(())
+        }
+        Command::Merge { config, messages } => {
+            let cfg = AggregatorConfig::load(&config)?;
+            init_logs(&cfg);
+            let r = daemon::merge_file(&cfg, &messages)?;
+            println!(
+                "{} messages ({} refused, {} late), {} passages, {} points, in {}",
+                r.messages,
+                r.bad_messages,
+                r.late_messages,
+                r.passages,
+                r.records,
+                cfg.aggregator.out.display()
+            );
             Ok(())
         }
         Command::Score {

@@ -1,5 +1,5 @@
-//! `deckwatch-aggregator score` as a process: a table, JSON, and a clear
-//! error for a bad file.
+//! `deckwatch-aggregator score` and `merge` as processes: a table, JSON,
+//! and clear errors for bad input.
 
 #![allow(clippy::unwrap_used)]
 
@@ -82,4 +82,39 @@ fn score_prints_a_table_and_json_and_names_a_bad_line() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert_eq!(r.status.code(), Some(2), "{err}");
     assert!(err.contains("tires.csv:2"), "{err}");
+}
+
+#[test]
+fn merge_counts_a_bad_line_and_names_a_missing_file() {
+    let d = tempfile::tempdir().unwrap();
+    let cfg = d.path().join("aggregator.toml");
+    std::fs::write(&cfg, "[aggregator]\nbridge = \"b\"\nout = \"fused\"\n").unwrap();
+    let messages = d.path().join("messages.jsonl");
+    std::fs::write(&messages, "{\"format\": \"not-a-message\"}\n\n").unwrap();
+    let run = |m: &std::path::Path| {
+        Command::new(BIN)
+            .args(["merge", "--config"])
+            .arg(&cfg)
+            .arg("--messages")
+            .arg(m)
+            .output()
+            .unwrap()
+    };
+    let ok = run(&messages);
+    let stdout = String::from_utf8_lossy(&ok.stdout);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(
+        stdout.contains("1 messages (1 refused, 0 late), 0 passages"),
+        "{stdout}"
+    );
+    // The outputs exist, empty but for their headers.
+    assert!(d.path().join("fused/tires.csv").is_file());
+    let missing = run(&d.path().join("nowhere.jsonl"));
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(stderr.contains("nowhere.jsonl"), "{stderr}");
 }
