@@ -1193,24 +1193,30 @@ mod tests {
         assert_eq!(m.points as usize, p.records.len());
     }
 
+    /// One truck at 22 m/s seen by camera `a` for 60 frames but `lost`.
+    fn one_camera_passage(params: MergeParams, lost: std::ops::Range<i64>) -> Passage {
+        let mut mg = Merger::new(params);
+        for k in (0..60).filter(|k| !lost.contains(k)) {
+            mg.push(&message(
+                "a",
+                Side::N,
+                (0.0, 80.0),
+                k * FRAME,
+                &[(1, 10.0, 22.0, -1.8)],
+                0.02,
+            ));
+        }
+        mg.finish().remove(0)
+    }
+
     #[test]
     fn every_written_sigma_carries_the_systematic_floor() {
         let run = |systematic_sigma_m: f64| {
-            let mut mg = Merger::new(MergeParams {
+            let params = MergeParams {
                 systematic_sigma_m,
                 ..MergeParams::default()
-            });
-            for k in 0..60 {
-                mg.push(&message(
-                    "a",
-                    Side::N,
-                    (0.0, 80.0),
-                    k * FRAME,
-                    &[(1, 10.0, 22.0, -1.8)],
-                    0.02,
-                ));
-            }
-            mg.finish().remove(0).records
+            };
+            one_camera_passage(params, 0..0).records
         };
         let (bare, floored) = (run(0.0), run(0.05));
         assert_eq!(bare.len(), floored.len());
@@ -1224,26 +1230,13 @@ mod tests {
 
     #[test]
     fn smoothing_fills_a_camera_gap_and_can_be_turned_off() {
+        // Frames 30..33 lost.
         let run = |smooth: Option<SmoothParams>| {
-            let mut mg = Merger::new(MergeParams {
+            let params = MergeParams {
                 smooth,
                 ..MergeParams::default()
-            });
-            for k in 0..60 {
-                // Frames 30..33 lost.
-                if (30..33).contains(&k) {
-                    continue;
-                }
-                mg.push(&message(
-                    "a",
-                    Side::N,
-                    (0.0, 80.0),
-                    k * FRAME,
-                    &[(1, 10.0, 22.0, -1.8)],
-                    0.02,
-                ));
-            }
-            mg.finish().remove(0)
+            };
+            one_camera_passage(params, 30..33)
         };
         let raw = run(None);
         let smooth = run(Some(SmoothParams::default()));
