@@ -9,18 +9,26 @@
 #                                EVAL-t07.png at the repository root)
 #
 # Env: SCENARIOS="t07 t09" to run some only (EVAL.md then lists those and
-# names the rest as not run); CAMERAS (default all); KEEP=1 keeps every
+# names the rest as not run); CAMERAS (default all); COVERED, the stretch
+# of deck scored (`A:B` in m; default 0:122, the deck, with all cameras,
+# the whole run otherwise: the approaches are no camera's); KEEP=1 keeps every
 # scenario's renders (large); REPORT_ONLY=1 writes EVAL.md from the
 # scenarios already in OUT (each row names the commit it was run on);
 # with RESCORE=1 too, their fused outputs are scored again first by this
 # checkout's `deckwatch-aggregator score` (the score changed, the runs
-# did not).
+# did not); with REMERGE=1 too, the cameras' messages each run recorded
+# (fused/messages.jsonl) are first merged again by this checkout's
+# `deckwatch-aggregator merge` (the merge changed, the nodes did not; the
+# row then names both commits).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 OUT="${1:-$ROOT/out/eval}"
 SCENARIOS="${SCENARIOS:-t01 t02 t03 t04 t05 t06 t07 t08 t09 t10 t11 t12 t13}"
 CAMERAS="${CAMERAS:-all}"
+if [ "$CAMERAS" = all ]; then COVERED="${COVERED-0:122}"; else COVERED="${COVERED:-}"; fi
+COVER_ARG=()
+if [ -n "$COVERED" ]; then COVER_ARG=(--covered-x "$COVERED"); fi
 
 printf '\n== building (release)\n' >&2
 cargo build --release --locked -p deckwatch-sim -p deckwatch-node -p deckwatch-aggregator \
@@ -28,7 +36,7 @@ cargo build --release --locked -p deckwatch-sim -p deckwatch-node -p deckwatch-a
 mkdir -p "$OUT"
 [ "${REPORT_ONLY:-0}" = 1 ] || for s in $SCENARIOS; do
   start=$(date +%s)
-  "$ROOT/deploy/run-scenario.sh" "$s" "$CAMERAS" "$OUT/$s" 2> "$OUT/$s.log" || {
+  "$ROOT/deploy/run-scenario.sh" "$s" "$CAMERAS" "$OUT/$s" "$COVERED" 2> "$OUT/$s.log" || {
     echo "error: $s failed; see $OUT/$s.log" >&2
     exit 1
   }
@@ -40,10 +48,24 @@ mkdir -p "$OUT"
   if [ "${KEEP:-0}" != 1 ]; then rm -rf "$OUT/$s/render/cam"*; fi
 done
 
+if [ "${REPORT_ONLY:-0}" = 1 ] && [ "${REMERGE:-0}" = 1 ]; then
+  for s in $SCENARIOS; do
+    f="$OUT/$s/fused"
+    [ -f "$f/messages.jsonl" ] || { echo "error: $f/messages.jsonl is missing: run $s again" >&2; exit 1; }
+    rm -rf "$f/passages" "$f/tires.csv" "$f/passages.csv" "$f/passages.jsonl"
+    "$ROOT/target/release/deckwatch-aggregator" merge --config "$OUT/$s/aggregator.toml" \
+      --messages "$f/messages.jsonl" > "$OUT/$s/remerge.log" 2>&1 || {
+      echo "error: merging $s again failed; see $OUT/$s/remerge.log" >&2
+      exit 1
+    }
+    git -C "$ROOT" rev-parse --short HEAD > "$OUT/$s/merge_commit"
+  done
+  RESCORE=1
+fi
 if [ "${REPORT_ONLY:-0}" = 1 ] && [ "${RESCORE:-0}" = 1 ]; then
   for s in $SCENARIOS; do
     "$ROOT/target/release/deckwatch-aggregator" score --truth "$OUT/$s/render/truth.csv" \
-      --output "$OUT/$s/fused/tires.csv" --json "$OUT/$s/score.json" \
+      --output "$OUT/$s/fused/tires.csv" "${COVER_ARG[@]}" --json "$OUT/$s/score.json" \
       --plot "$OUT/$s/score.png" > "$OUT/$s/rescore.log" 2>&1 || {
       echo "error: scoring $s failed; see $OUT/$s/rescore.log" >&2
       exit 1
@@ -52,9 +74,10 @@ if [ "${REPORT_ONLY:-0}" = 1 ] && [ "${RESCORE:-0}" = 1 ]; then
   done
 fi
 
-python3 - "$OUT" "$ROOT/EVAL.md" "$CAMERAS" $SCENARIOS <<'PY'
+python3 - "$OUT" "$ROOT/EVAL.md" "$CAMERAS" "${COVERED:-whole run}" $SCENARIOS <<'PY'
 import json, pathlib, re, subprocess, sys
-out, md, cameras, names = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3], sys.argv[4:]
+out, md, cameras, covered, names = (pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]),
+                                    sys.argv[3], sys.argv[4], sys.argv[5:])
 root = md.parent
 desc = {}
 for line in subprocess.run([str(root / "target/release/deckwatch-sim"), "list"],
@@ -70,6 +93,9 @@ for n in names:
     wall = (out / n / "wall_s").read_text().strip()
     c = out / n / "commit"
     run_commit = c.read_text().strip() if c.exists() else head
+    mc = out / n / "merge_commit"
+    if mc.exists() and mc.read_text().strip() != run_commit:
+        run_commit = f"{run_commit}, merged again at {mc.read_text().strip()}"
     commits.add(run_commit)
     cm = lambda k: f"{100 * s[k]:.1f}"
     honest = f"{100 * s['in_ellipse_90']:.1f}" if "in_ellipse_90" in s else "–"
@@ -77,6 +103,8 @@ for n in names:
                 f"{s['identity_switches']} | {100 * s['coverage']:.1f} | {cm('p50_m')} | {cm('p95_m')} | "
                 f"{cm('max_m')} | {cm('rms_m')} | {honest} | {wall} | `{run_commit}` |")
 commit = ", ".join(sorted(commits))
+scope = ("on X = {} to {} m, the times a vehicle is wholly there".format(*covered.split(":", 1))
+         if ":" in covered else "on the whole run")
 missing = [n for n in sorted(desc) if n not in names]
 not_run = ("\nNot in this run: " + ", ".join(missing) + ".\n") if missing else ""
 plot = "![t07: per-frame maximum tire error against the truck's X](EVAL-t07.png)" \
@@ -86,7 +114,7 @@ md.write_text(f"""# Evaluation: Table 5.1 on the virtual test bridge
 Produced by `deploy/eval.sh` (commit `{commit}`, cameras: {cameras}): each
 scenario rendered with ground truth (camera sway on), each camera replayed
 at full speed by its own `deckwatch-node`, merged by `deckwatch-aggregator`
-over Zenoh on loopback, scored by `deckwatch-aggregator score`. Errors are
+over Zenoh on loopback, scored by `deckwatch-aggregator score` {scope}. Errors are
 the **per-frame maximum over the vehicle's tires** (the thesis's Fig. 5.9
 measure), in cm; coverage is the share of truth frames with every tire of
 a vehicle estimated; "in 90 % ellipse" is the share of all tire points

@@ -48,6 +48,7 @@ cat > "$OUT/aggregator.toml" <<TOML
 bridge = "$BRIDGE"
 cameras = [${LIST%, }]
 out = "fused"
+record_messages = true
 [zenoh]
 mode = "peer"
 listen = ["tcp/127.0.0.1:$PORT"]
@@ -94,5 +95,5 @@ COVER_ARG=()
 if [ -n "$COVERED" ]; then COVER_ARG=(--covered-x "$COVERED"); fi
 "$BIN/deckwatch-aggregator" score --truth "$OUT/render/truth.csv" \
   --output "$OUT/fused/tires.csv" "${COVER_ARG[@]}" --json "$OUT/score.json" --plot "$OUT/score.png"
-printf '\noutputs: %s/fused/ (tires.csv, passages.csv, passages.jsonl, passages/), %s/score.{json,png}; streams and previews in %s/render\n' \
+printf '\noutputs: %s/fused/ (tires.csv, passages.csv, passages.jsonl, passages/, messages.jsonl: the cameras'"'"' messages), %s/score.{json,png}; streams and previews in %s/render\n' \
   "$OUT" "$OUT" "$OUT" >&2
