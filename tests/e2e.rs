@@ -20,7 +20,7 @@ use deckwatch_aggregator::parquet::read_fused_parquet;
 use deckwatch_aggregator::score::{score, ScoreParams};
 use deckwatch_proto::fused::read_fused;
 use deckwatch_proto::message::{
-    all_tires_key, fused_tires_key, fused_vehicles_key, FusedTiresMessage, PassageMessage,
+    fused_tires_key, fused_vehicles_key, FusedTiresMessage, PassageMessage,
 };
 use deckwatch_proto::stream::RecordedStream;
 use deckwatch_proto::truth::read_truth;
@@ -151,12 +151,6 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
         .declare_subscriber(fused_vehicles_key(&bridge))
         .wait()
         .unwrap();
-    // The nodes' messages too, kept for diagnosis with DECKWATCH_E2E_KEEP.
-    let camera_messages = session
-        .declare_subscriber(all_tires_key(&bridge))
-        .with(zenoh::handlers::FifoChannel::new(1 << 20))
-        .wait()
-        .unwrap();
     let check = Command::new(&aggregator)
         .arg("check-config")
         .arg(&agg_cfg)
@@ -238,7 +232,8 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
 
     let truth = read_truth(&out.join("truth.csv")).unwrap();
     let fused = read_fused(&agg_out.join("tires.csv")).unwrap();
-    // The aggregator recorded what it received; merged again offline, the
+    // The aggregator recorded what it received (kept for diagnosis with
+    // DECKWATCH_E2E_KEEP, `agg/messages.jsonl`); merged again offline, the
     // same points.
     let offline = dir.path().join("agg-offline");
     let offline_cfg = dir.path().join("aggregator-offline.toml");
@@ -275,16 +270,7 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
             })
             .collect(),
     };
-    let messages: Vec<String> = camera_messages
-        .drain()
-        .map(|s| String::from_utf8_lossy(&s.payload().to_bytes()).into_owned())
-        .collect();
-    std::fs::write(
-        dir.path().join("messages.jsonl"),
-        messages.join("\n") + "\n",
-    )
-    .unwrap();
-    drop((fused_tires, fused_vehicles, camera_messages));
+    drop((fused_tires, fused_vehicles));
     session.close().wait().unwrap();
     // Every passage's own files hold what tires.csv holds for it.
     for m in &published.vehicles {

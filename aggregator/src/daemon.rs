@@ -15,7 +15,6 @@
 //! | `<out>/passages/vehicle-<id>-12.csv` | tri-axle vehicles: the thesis's 12 columns, one row per output period from `entry_ns` |
 //! | `deckwatch/<bridge>/fused/tires` | [`FusedTiresMessage`]s (the passage's points, in parts) |
 //! | `deckwatch/<bridge>/fused/vehicles` | the [`PassageMessage`], after its points |
-//!
 //! | `<out>/messages.jsonl` | with `record_messages`: every camera message as it arrived, for [`merge_file`] |
 //!
 //! Files are flushed passage by passage (the per-passage files are written

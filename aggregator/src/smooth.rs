@@ -366,9 +366,9 @@ const AXLE_SHARE_TOLERANCE_M: f64 = 0.3;
 /// An axle's N and S tires lie on one line across the body (the axle), so
 /// they share their offset along it: the weighted mean of both sides'
 /// points. Each side is seen by its own shoulder's cameras, whose contact
-/// points carry opposite errors along the deck (a camera's image x runs
-/// forwards on one shoulder and backwards on the other), so the shared
-/// offset also cancels much of what the two sides' fits each keep.
+/// points are off along the deck in different ways (`node/README.md`), so
+/// the shared offset also cancels much of what the two sides' fits each
+/// keep.
 /// `sum` and `weight` are the offset fit's weighted sums per tire and
 /// axis; `offset` has each tire's own fit and gets the shared ones.
 fn share_axles(

@@ -1,5 +1,5 @@
 //! Diagnosis: the merge rerun offline on camera messages recorded by the
-//! end-to-end test (`DECKWATCH_E2E_KEEP=1` keeps `messages.jsonl` and the
+//! end-to-end test (`DECKWATCH_E2E_KEEP=1` keeps the aggregator's `agg/messages.jsonl` and the
 //! render), scored against the truth. Not a check: run it by hand,
 //!
 //! `DECKWATCH_RUN=/tmp/.tmpXXXX cargo test -p deckwatch-aggregator --test remerge -- --ignored --nocapture`
@@ -23,7 +23,7 @@ use deckwatch_proto::truth::read_truth;
 #[ignore = "diagnosis on a kept end-to-end run: set DECKWATCH_RUN"]
 fn remerge_a_kept_run() {
     let run = PathBuf::from(std::env::var("DECKWATCH_RUN").expect("DECKWATCH_RUN"));
-    let text = std::fs::read_to_string(run.join("messages.jsonl")).unwrap();
+    let text = std::fs::read_to_string(run.join("agg/messages.jsonl")).unwrap();
     let mut msgs: Vec<TiresMessage> = text
         .lines()
         .filter(|l| !l.trim().is_empty())
