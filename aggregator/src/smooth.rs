@@ -396,6 +396,58 @@ fn share_axles(
     }
 }
 
+/// Turns the body's axes so that each side's tires lie on a line along
+/// it: the pooled slope of the tires' offsets across on their offsets
+/// along, within each side (weighted by the across weights), is a turn
+/// the fit cannot see otherwise — each tire's own offset across absorbs a
+/// constant yaw error — and [`share_axles`] needs the axles square to the
+/// body (a yaw error ε puts an axle's N tire 2.8 m · ε ahead of its S
+/// tire). The offsets are turned back by the slope's angle and the yaw
+/// forward, so the fitted points do not move.
+fn square_body(
+    keys: &[(u32, Side)],
+    weight: &[[f64; 2]],
+    offset: &mut [[f64; 2]],
+    yaw: &mut BTreeMap<i64, f64>,
+) {
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for side in [Side::N, Side::S] {
+        let tires: Vec<usize> = (0..keys.len())
+            .filter(|&k| keys[k].1 == side && weight[k][1] > 0.0)
+            .collect();
+        let w: f64 = tires.iter().map(|&k| weight[k][1]).sum();
+        if tires.len() < 2 || w <= 0.0 {
+            continue;
+        }
+        let mean = |a: usize| {
+            tires
+                .iter()
+                .map(|&k| weight[k][1] * offset[k][a])
+                .sum::<f64>()
+                / w
+        };
+        let (mx, my) = (mean(0), mean(1));
+        for &k in &tires {
+            let (dx, dy) = (offset[k][0] - mx, offset[k][1] - my);
+            sxy += weight[k][1] * dx * dy;
+            sxx += weight[k][1] * dx * dx;
+        }
+    }
+    if sxx <= 0.0 {
+        return;
+    }
+    let angle = (sxy / sxx).atan();
+    if !angle.is_finite() {
+        return;
+    }
+    for o in offset.iter_mut() {
+        *o = rotate(*o, -angle);
+    }
+    for d in yaw.values_mut() {
+        *d += angle;
+    }
+}
+
 /// `v` rotated by `angle` (radians).
 fn rotate(v: [f64; 2], angle: f64) -> [f64; 2] {
     let (s, c) = angle.sin_cos();
@@ -472,7 +524,8 @@ fn update_yaw(
 /// reference's and its offset's in quadrature. So every tire has a point
 /// while any tire of the vehicle is seen, and each point is estimated from
 /// all of them: 6 tires seen at once weigh like 6 frames. An axle's N and S
-/// tires share their offset along the body ([`share_axles`]).
+/// tires share their offset along the body ([`share_axles`]), in body
+/// axes turned square to each side's line of tires ([`square_body`]).
 ///
 /// The body turns: after a first fit without turning, its yaw `δ(t)` from
 /// `u` is fitted to the residuals ([`update_yaw`], twice) and the offsets
@@ -577,6 +630,7 @@ pub fn smooth_rigid(
                 o[0] -= g[0];
                 o[1] -= g[1];
             }
+            square_body(&keys, &weight, &mut offset, &mut yaw);
         }
         // Each tire's robust residual scatter (1.4826 MAD), then outliers.
         let residual = |o: &RigidPoint, reference: &BTreeMap<i64, ([f64; 2], [f64; 2])>| {
@@ -1036,6 +1090,56 @@ mod tests {
             rms(&ea)
         );
         assert!(rms(&er) < 0.03, "rigid {}", rms(&er));
+    }
+
+    #[test]
+    fn a_mean_velocity_off_the_trucks_heading_leaves_its_axles_square() {
+        // The truck runs straight along X, but the passage's mean velocity
+        // (which sets the body's axes) points 3° off it, as after a lane
+        // change elsewhere. Each side's tires still lie on a line along the
+        // truck; the body turned to that line keeps each axle's two tires
+        // at one X (unturned, their shared place along the tilted axes puts
+        // N 6 cm behind and S 6 cm ahead).
+        let e = normals(23, 4000);
+        let mut next = e.iter().copied();
+        let along = [0.0, -3.6, -4.9];
+        let place = |k: i64, axle: usize, side: Side| {
+            let (x, y) = truth(k * FRAME);
+            let dy = if side == Side::N { 1.2 } else { -1.2 };
+            (x + along[axle], y + dy)
+        };
+        let mut records = Vec::new();
+        for k in 0..120i64 {
+            for axle in 0..3 {
+                for side in [Side::N, Side::S] {
+                    let p = place(k, axle, side);
+                    records.push(noisy(k * FRAME, axle, side, p, 0.02, &mut next));
+                }
+            }
+        }
+        let tilt = 3f64.to_radians().tan();
+        let s = smooth_passage(
+            &records,
+            [22.0, 22.0 * tilt],
+            FRAME,
+            &SmoothParams::default(),
+        );
+        for axle in 0..3 {
+            let mean = |side: Side| {
+                let ex: Vec<f64> = s
+                    .records
+                    .iter()
+                    .filter(|r| r.axle as usize == axle && r.side == side)
+                    .map(|r| r.x - place(r.time_ns / FRAME, axle, side).0)
+                    .collect();
+                ex.iter().sum::<f64>() / ex.len().max(1) as f64
+            };
+            let (n, s) = (mean(Side::N), mean(Side::S));
+            assert!(
+                (n - s).abs() < 0.02,
+                "axle {axle}: mean X error N {n:.3}, S {s:.3} m"
+            );
+        }
     }
 
     #[test]
