@@ -63,6 +63,9 @@ pub struct MergeSection {
     /// A vehicle unseen this long has left the bridge.
     pub idle_s: f64,
     pub min_slot_hits: usize,
+    /// A vehicle seen for less than this (s) is dropped as a false
+    /// detection ([`MergeParams::min_passage_ns`]).
+    pub min_passage_s: f64,
     /// The contact points' systematic error (1σ, m), added to every
     /// written σ ([`MergeParams::systematic_sigma_m`]).
     pub systematic_sigma_m: f64,
@@ -77,6 +80,7 @@ impl Default for MergeSection {
             period_s: m.period_ns as f64 * 1e-9,
             idle_s: m.idle_ns as f64 * 1e-9,
             min_slot_hits: m.min_slot_hits,
+            min_passage_s: m.min_passage_ns as f64 * 1e-9,
             systematic_sigma_m: m.systematic_sigma_m,
         }
     }
@@ -202,6 +206,7 @@ impl AggregatorConfig {
             ("merge.slot_gate_m", self.merge.slot_gate_m),
             ("merge.period_s", self.merge.period_s),
             ("merge.idle_s", self.merge.idle_s),
+            ("merge.min_passage_s", self.merge.min_passage_s),
             ("merge.systematic_sigma_m", self.merge.systematic_sigma_m),
             ("smooth.accel_psd", self.smooth.accel_psd),
             ("smooth.max_gap_s", self.smooth.max_gap_s),
@@ -245,6 +250,7 @@ impl AggregatorConfig {
             period_ns: (self.merge.period_s * 1e9).round() as i64,
             idle_ns: (self.merge.idle_s * 1e9) as i64,
             min_slot_hits: self.merge.min_slot_hits,
+            min_passage_ns: (self.merge.min_passage_s * 1e9) as i64,
             smooth: self.smooth.enabled.then(|| SmoothParams {
                 accel_psd: self.smooth.accel_psd,
                 max_gap_ns: (self.smooth.max_gap_s * 1e9) as i64,

@@ -44,7 +44,7 @@ use zenoh::Wait;
 
 use crate::align::{Aligner, Event};
 use crate::config::AggregatorConfig;
-use crate::merge::{Merger, Passage};
+use crate::merge::{Dropped, Merger, Passage};
 
 /// What a run did.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -53,6 +53,8 @@ pub struct Report {
     pub bad_messages: u64,
     pub late_messages: u64,
     pub passages: u64,
+    /// Vehicles dropped as false detections (seen too briefly).
+    pub dropped: u64,
     pub records: u64,
     /// Fused messages published (points parts and passage records).
     pub published: u64,
@@ -156,7 +158,17 @@ impl Outputs {
         })
     }
 
-    fn write(&mut self, done: Vec<Passage>) -> Result<()> {
+    fn write(&mut self, done: Vec<Passage>, dropped: Vec<Dropped>) -> Result<()> {
+        for d in dropped {
+            tracing::info!(
+                vehicle = d.vehicle,
+                seen_s = format_args!("{:.2}", (d.last_ns - d.first_ns) as f64 * 1e-9),
+                observations = d.observations,
+                cameras = %d.cameras.join(","),
+                "dropped: seen too briefly to be a vehicle"
+            );
+            self.report.dropped += 1;
+        }
         for p in done {
             let m = p.summary(&self.bridge);
             self.tires.append(&p.records)?;
@@ -238,7 +250,7 @@ impl Outputs {
         let ev = chain.aligner.poll(now_ns);
         chain.handle(ev);
         let done = chain.merger.poll(chain.released_ns);
-        self.write(done)
+        self.write(done, chain.merger.take_dropped())
     }
 
     /// Releases and writes everything still buffered.
@@ -246,7 +258,7 @@ impl Outputs {
         let ev = chain.aligner.finish();
         chain.handle(ev);
         let done = chain.merger.finish();
-        self.write(done)
+        self.write(done, chain.merger.take_dropped())
     }
 }
 
@@ -390,6 +402,7 @@ pub async fn run(
         bad = report.bad_messages,
         late = report.late_messages,
         passages = report.passages,
+        dropped = report.dropped,
         records = report.records,
         "done"
     );

@@ -116,11 +116,12 @@ fn run(cli: Cli) -> Result<()> {
             init_logs(&cfg);
             let r = daemon::merge_file(&cfg, &messages)?;
             println!(
-                "{} messages ({} refused, {} late), {} passages, {} points, in {}",
+                "{} messages ({} refused, {} late), {} passages ({} dropped as false detections), {} points, in {}",
                 r.messages,
                 r.bad_messages,
                 r.late_messages,
                 r.passages,
+                r.dropped,
                 r.records,
                 cfg.aggregator.out.display()
             );

@@ -24,7 +24,11 @@
 //!   0.74 m a frame, to within 0.56 m of where the tire ahead of it was.) The vehicle is rigid: every
 //!   slot moves with the vehicle's one velocity, estimated from all slots'
 //!   consecutive observations (inverse-variance weighted, forgotten over
-//!   about a second, so that lane changes and speed changes are followed).
+//!   about a second, so that lane changes and speed changes are followed),
+//!   and, once that is known, sits at an offset from one anchor point
+//!   that every tire seen corrects ([`Vehicle::slot_at`]): a slot unseen
+//!   for seconds (one side hidden behind a truck passing) is predicted
+//!   from the tires seen meanwhile, not from its own last sighting.
 //! - **Fusion.** Output times are a grid of `period_ns` on GPS time. For
 //!   each vehicle, grid time and slot, the observations within half a
 //!   period are carried to the grid time along the vehicle's velocity and
@@ -37,7 +41,9 @@
 //! - A vehicle not observed for `idle_ns` has left: its passage is
 //!   complete and returned by [`Merger::poll`], each tire's series
 //!   smoothed ([`crate::smooth`]), with its summary
-//!   ([`Passage::summary`]: direction, lanes, speed profile, axles).
+//!   ([`Passage::summary`]: direction, lanes, speed profile, axles). One
+//!   seen for less than `min_passage_ns` is a false detection and is
+//!   dropped ([`Merger::take_dropped`] says which).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
@@ -98,6 +104,10 @@ pub struct MergeParams {
     /// Slots seen fewer times than this are dropped from the passage
     /// (false tire detections).
     pub min_slot_hits: usize,
+    /// A vehicle seen for less than this (ns, first to last observation)
+    /// is dropped as a false detection ([`Merger::take_dropped`]): a truck
+    /// at 80 km/h stays about a second in one camera's view.
+    pub min_passage_ns: i64,
     /// Smoothing of completed passages; `None`: the fused points as they
     /// are.
     pub smooth: Option<SmoothParams>,
@@ -117,6 +127,7 @@ impl Default for MergeParams {
             period_ns: 33_333_333,
             idle_ns: 2_000_000_000,
             min_slot_hits: 3,
+            min_passage_ns: 500_000_000,
             smooth: Some(SmoothParams::default()),
             systematic_sigma_m: SYSTEMATIC_SIGMA_M,
         }
@@ -139,8 +150,14 @@ struct TirePoint {
 #[derive(Debug, Clone, Default)]
 struct Slot {
     side: Option<Side>,
-    /// Last observation, for prediction and velocity.
+    /// Last observation: for the velocity, and for prediction while the
+    /// vehicle's velocity is unknown.
     last: Option<TirePoint>,
+    /// Where the slot sits relative to its vehicle's anchor (m, X and Y),
+    /// once the velocity is known ([`Vehicle::slot_at`]).
+    offset: Option<[f64; 2]>,
+    /// Updates of `offset` so far.
+    offset_n: usize,
     /// The most precise observation (smallest covariance trace): where the
     /// slot sits on the vehicle, for numbering the axles.
     best: Option<TirePoint>,
@@ -226,6 +243,24 @@ fn side_line(slots: &[&Slot], side: Side) -> BTreeMap<i64, f64> {
         .collect()
 }
 
+/// A point moving with a vehicle: (time ns, X, Y).
+#[derive(Debug, Clone, Copy)]
+struct Anchor {
+    t: i64,
+    x: f64,
+    y: f64,
+}
+
+/// The share of a slot's innovation the anchor takes, once the slot's
+/// offset is known: the vehicle's common motion error (its velocity's)
+/// is corrected by every tire seen; the slot's own error by the rest.
+const ANCHOR_GAIN: f64 = 0.3;
+
+/// A slot's offset from the anchor is the mean of its last this many
+/// innovations (at several cameras and 30 fps, well under a second: the
+/// offsets follow the small turn of a lane change).
+const OFFSET_MEMORY: usize = 30;
+
 #[derive(Debug, Clone)]
 struct Vehicle {
     id: u64,
@@ -240,12 +275,89 @@ struct Vehicle {
     v_weight: f64,
     v_time: i64,
     last_ns: i64,
+    /// The rigid body: a point moving with the vehicle, from which each
+    /// slot sits at its `offset` (set once the velocity is known).
+    anchor: Option<Anchor>,
 }
 
 impl Vehicle {
     fn predict(&self, p: &TirePoint, t: i64) -> (f64, f64) {
-        let dt = (t - p.t) as f64 * 1e-9;
-        (p.x + self.v[0] * dt, p.y + self.v[1] * dt)
+        self.carry(p.t, p.x, p.y, t)
+    }
+
+    /// The point (`x`, `y`) at time `from` carried along the velocity to `t`.
+    fn carry(&self, from: i64, x: f64, y: f64, t: i64) -> (f64, f64) {
+        let dt = (t - from) as f64 * 1e-9;
+        (x + self.v[0] * dt, y + self.v[1] * dt)
+    }
+
+    /// Where slot `s` is predicted at `t`: the anchor carried to `t` plus
+    /// the slot's offset — the vehicle is rigid, so a slot unseen for
+    /// seconds is predicted as well as the anchor is by the tires seen
+    /// meanwhile (a slot's own last sighting, carried along a velocity
+    /// 0.1 m/s off, would be 0.5 m off after 5 s: far enough to take a
+    /// false detection between two axles for its tire). From the slot's
+    /// last sighting while the velocity is unknown.
+    fn slot_at(&self, s: &Slot, t: i64) -> Option<(f64, f64)> {
+        if let (Some(a), Some(o)) = (self.anchor, s.offset) {
+            let (x, y) = self.carry(a.t, a.x, a.y, t);
+            return Some((x + o[0], y + o[1]));
+        }
+        s.last.as_ref().map(|q| self.predict(q, t))
+    }
+
+    /// Updates the rigid body with an observation `p` of slot `i`: the
+    /// first time the velocity is known, the anchor is set and every slot
+    /// placed from its last sighting; then the innovation is shared
+    /// between the anchor and the slot's offset ([`ANCHOR_GAIN`],
+    /// [`OFFSET_MEMORY`]).
+    fn track_body(&mut self, i: usize, p: &TirePoint) {
+        if self.v_weight <= 0.0 {
+            return;
+        }
+        let anchor = match self.anchor {
+            Some(a) => a,
+            None => {
+                let a = Anchor {
+                    t: p.t,
+                    x: p.x,
+                    y: p.y,
+                };
+                for k in 0..self.slots.len() {
+                    let o = self.slots[k].last.map(|q| {
+                        let (x, y) = self.predict(&q, p.t);
+                        [x - a.x, y - a.y]
+                    });
+                    self.slots[k].offset = o;
+                    self.slots[k].offset_n = usize::from(o.is_some());
+                }
+                self.anchor = Some(a);
+                a
+            }
+        };
+        let (ax, ay) = self.carry(anchor.t, anchor.x, anchor.y, p.t);
+        let slot = &mut self.slots[i];
+        let Some(o) = slot.offset else {
+            slot.offset = Some([p.x - ax, p.y - ay]);
+            slot.offset_n = 1;
+            self.anchor = Some(Anchor {
+                t: p.t,
+                x: ax,
+                y: ay,
+            });
+            return;
+        };
+        let e = [p.x - ax - o[0], p.y - ay - o[1]];
+        let n = slot.offset_n as f64;
+        let ka = ANCHOR_GAIN * n / (n + 1.0);
+        let ko = (1.0 - ka) / (slot.offset_n + 1).min(OFFSET_MEMORY) as f64;
+        slot.offset = Some([o[0] + ko * e[0], o[1] + ko * e[1]]);
+        slot.offset_n += 1;
+        self.anchor = Some(Anchor {
+            t: p.t,
+            x: ax + ka * e[0],
+            y: ay + ka * e[1],
+        });
     }
 
     /// Mean distance of `tires` to this vehicle's nearest predicted tires,
@@ -261,8 +373,7 @@ impl Vehicle {
                 .slots
                 .iter()
                 .filter_map(|s| {
-                    let q = s.last.as_ref()?;
-                    let (x, y) = self.predict(q, p.t);
+                    let (x, y) = self.slot_at(s, p.t)?;
                     if s.side == Some(*side) {
                         return Some((x - p.x).hypot(y - p.y));
                     }
@@ -297,8 +408,8 @@ impl Vehicle {
             self.slots.get(i).is_some_and(|s| {
                 s.side == Some(side)
                     && s.last.is_some_and(|q| {
-                        let (x, y) = self.predict(&q, p.t);
-                        (x - p.x).hypot(y - p.y) <= reach(&q)
+                        self.slot_at(s, p.t)
+                            .is_some_and(|(x, y)| (x - p.x).hypot(y - p.y) <= reach(&q))
                     })
             })
         });
@@ -318,8 +429,7 @@ impl Vehicle {
             .enumerate()
             .filter(|(i, s)| s.side == Some(side) && !held.contains(i))
             .filter_map(|(i, s)| {
-                let q = s.last.as_ref()?;
-                let (x, y) = self.predict(q, p.t);
+                let (x, y) = self.slot_at(s, p.t)?;
                 Some((i, (x - p.x).hypot(y - p.y)))
             })
             .filter(|(_, d)| *d <= params.slot_gate_m)
@@ -354,6 +464,7 @@ impl Vehicle {
                 self.v_weight = total;
             }
         }
+        self.track_body(i, &p);
         let bin = (p.t + params.period_ns / 2).div_euclid(params.period_ns);
         let s = &mut self.slots[i];
         let trace = |q: &TirePoint| q.cov[0][0] + q.cov[1][1];
@@ -383,7 +494,7 @@ impl Vehicle {
             .iter()
             .filter_map(|s| {
                 let q = s.last?;
-                let (x, y) = other.predict(&q, t);
+                let (x, y) = other.slot_at(s, t)?;
                 Some((s.side?, TirePoint { t, x, y, ..q }))
             })
             .collect();
@@ -403,6 +514,35 @@ impl Vehicle {
             }
         }
         self.v_weight = total;
+        // The other's slots, placed from its anchor, are placed from this
+        // one's (or this one takes the other's anchor).
+        let t = self.last_ns.max(other.last_ns);
+        let mut slots = other.slots;
+        match (self.anchor, other.anchor) {
+            (Some(a), Some(b)) => {
+                let (ax, ay) = self.carry(a.t, a.x, a.y, t);
+                let (bx, by) = self.carry(b.t, b.x, b.y, t);
+                for s in &mut slots {
+                    if let Some(o) = s.offset.as_mut() {
+                        o[0] += bx - ax;
+                        o[1] += by - ay;
+                    }
+                }
+            }
+            (None, Some(b)) => {
+                let (bx, by) = self.carry(b.t, b.x, b.y, t);
+                self.anchor = Some(Anchor { t, x: bx, y: by });
+                let v = self.v;
+                for s in &mut self.slots {
+                    s.offset = s.last.map(|q| {
+                        let dt = (t - q.t) as f64 * 1e-9;
+                        [q.x + v[0] * dt - bx, q.y + v[1] * dt - by]
+                    });
+                    s.offset_n = usize::from(s.offset.is_some());
+                }
+            }
+            _ => {}
+        }
         let offset = self.slots.len();
         self.tire_slots.extend(
             other
@@ -410,7 +550,7 @@ impl Vehicle {
                 .into_iter()
                 .map(|(k, (i, seen))| (k, (i + offset, seen))),
         );
-        self.slots.extend(other.slots);
+        self.slots.extend(slots);
         self.last_ns = self.last_ns.max(other.last_ns);
     }
 
@@ -865,6 +1005,18 @@ impl Passage {
     }
 }
 
+/// A vehicle dropped as a false detection: seen for less than
+/// [`MergeParams::min_passage_ns`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dropped {
+    pub vehicle: u64,
+    pub first_ns: i64,
+    pub last_ns: i64,
+    /// Tire observations it had.
+    pub observations: usize,
+    pub cameras: Vec<String>,
+}
+
 /// The merge. See the module docs.
 #[derive(Debug)]
 pub struct Merger {
@@ -873,6 +1025,7 @@ pub struct Merger {
     bindings: HashMap<(String, u64), u64>,
     next_id: u64,
     first_seen: HashMap<u64, i64>,
+    dropped: Vec<Dropped>,
 }
 
 impl Merger {
@@ -883,6 +1036,7 @@ impl Merger {
             bindings: HashMap::new(),
             next_id: 1,
             first_seen: HashMap::new(),
+            dropped: Vec::new(),
         }
     }
 
@@ -942,6 +1096,7 @@ impl Merger {
                                 v_weight: 0.0,
                                 v_time: msg.gps_ns,
                                 last_ns: msg.gps_ns,
+                                anchor: None,
                             });
                             self.first_seen.insert(id, msg.gps_ns);
                             id
@@ -1005,18 +1160,36 @@ impl Merger {
             .into_iter()
             .partition(|v| now_ns - v.last_ns > idle);
         self.vehicles = keep;
-        done.into_iter().map(|v| self.passage(v)).collect()
+        done.into_iter().filter_map(|v| self.passage(v)).collect()
     }
 
     /// Every remaining passage (at the end of the input).
     pub fn finish(&mut self) -> Vec<Passage> {
         let all = std::mem::take(&mut self.vehicles);
-        all.into_iter().map(|v| self.passage(v)).collect()
+        all.into_iter().filter_map(|v| self.passage(v)).collect()
     }
 
-    fn passage(&mut self, mut v: Vehicle) -> Passage {
-        v.v = v.passage_velocity();
+    /// The vehicles dropped since the last call, as false detections.
+    pub fn take_dropped(&mut self) -> Vec<Dropped> {
+        std::mem::take(&mut self.dropped)
+    }
+
+    /// The completed passage of `v`; `None` (and `v` in the dropped
+    /// list) if it was seen too briefly to be a vehicle.
+    fn passage(&mut self, mut v: Vehicle) -> Option<Passage> {
         self.bindings.retain(|_, id| *id != v.id);
+        let first_ns = self.first_seen.remove(&v.id).unwrap_or(v.last_ns);
+        if v.last_ns - first_ns < self.params.min_passage_ns {
+            self.dropped.push(Dropped {
+                vehicle: v.id,
+                first_ns,
+                last_ns: v.last_ns,
+                observations: v.slots.iter().map(|s| s.hits).sum(),
+                cameras: v.cameras.into_iter().collect(),
+            });
+            return None;
+        }
+        v.v = v.passage_velocity();
         let fused = v.records(&self.params);
         let (mut records, velocities) = match &self.params.smooth {
             Some(sp) => {
@@ -1030,16 +1203,16 @@ impl Merger {
             r.sigma_x = (r.sigma_x * r.sigma_x + floor).sqrt();
             r.sigma_y = (r.sigma_y * r.sigma_y + floor).sqrt();
         }
-        Passage {
+        Some(Passage {
             vehicle: v.id,
             class: v.class(),
             velocity: v.v,
-            first_ns: self.first_seen.remove(&v.id).unwrap_or(v.last_ns),
+            first_ns,
             last_ns: v.last_ns,
             records,
             velocities,
             cameras: v.cameras.into_iter().collect(),
-        }
+        })
     }
 }
 
@@ -1610,7 +1783,7 @@ mod tests {
     #[test]
     fn a_vehicle_idle_for_long_is_a_completed_passage() {
         let mut mg = Merger::new(MergeParams::default());
-        for k in 0..10 {
+        for k in 0..20 {
             mg.push(&message(
                 "a",
                 Side::N,
@@ -1620,10 +1793,85 @@ mod tests {
                 0.0,
             ));
         }
-        assert!(mg.poll(10 * FRAME).is_empty());
-        let done = mg.poll(10 * FRAME + 3_000 * MS);
+        assert!(mg.poll(20 * FRAME).is_empty());
+        let done = mg.poll(20 * FRAME + 3_000 * MS);
         assert_eq!(done.len(), 1);
         assert_eq!(mg.active(), 0);
         assert_eq!(done[0].class, "dump_truck");
+        assert!(mg.take_dropped().is_empty());
+    }
+
+    #[test]
+    fn a_vehicle_seen_too_briefly_is_dropped_not_written() {
+        let mut mg = Merger::new(MergeParams::default());
+        // A truck for 2 s, and a false detection elsewhere for 6 frames
+        // (0.17 s, as a track of `t09`'s cam06 while the trucks passed).
+        for k in 0..60 {
+            let mut m = message(
+                "a",
+                Side::N,
+                (0.0, 100.0),
+                k * FRAME,
+                &[(1, 10.0, 22.0, -1.8)],
+                0.0,
+            );
+            if (20..26).contains(&k) {
+                let ghost = message(
+                    "a",
+                    Side::N,
+                    (0.0, 100.0),
+                    k * FRAME,
+                    &[(2, 80.0, 1.0, 3.0)],
+                    0.0,
+                );
+                m.vehicles.extend(ghost.vehicles);
+            }
+            mg.push(&m);
+        }
+        let done = mg.finish();
+        assert_eq!(done.len(), 1, "the truck only");
+        assert!((done[0].velocity[0] - 22.0).abs() < 0.1);
+        let dropped = mg.take_dropped();
+        assert_eq!(dropped.len(), 1, "{dropped:?}");
+        assert_eq!(dropped[0].last_ns - dropped[0].first_ns, 5 * FRAME);
+        assert_eq!(dropped[0].observations, 6 * 3);
+        assert_eq!(dropped[0].cameras, ["a"]);
+        assert!(mg.take_dropped().is_empty(), "taken once");
+    }
+
+    #[test]
+    fn a_side_unseen_for_seconds_returns_to_its_slots_while_the_truck_slows() {
+        // Braking from 6 to 3 m/s over 6 s. Camera a sees the N tires
+        // throughout; camera b the S tires for the first second and after
+        // 5 s. Carried along the velocity of the moment, the S tires' last
+        // sightings would be 6 m behind them on their return; the body,
+        // placed by the N tires meanwhile, has them within centimetres.
+        let front = |t: i64| {
+            let s = t as f64 * 1e-9;
+            10.0 + 6.0 * s - 0.25 * s * s
+        };
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..200 {
+            let t = k * FRAME;
+            let truck = [(1, front(t), 1e-9, -1.8)];
+            mg.push(&message("a", Side::N, (0.0, 200.0), t, &truck, 0.01));
+            if !(30..170).contains(&k) {
+                let truck = [(7, front(t + 7 * MS), 1e-9, -1.8)];
+                mg.push(&message(
+                    "b",
+                    Side::S,
+                    (0.0, 200.0),
+                    t + 7 * MS,
+                    &truck,
+                    0.01,
+                ));
+            }
+        }
+        assert_eq!(mg.vehicles.len(), 1);
+        let slots = &mg.vehicles[0].slots;
+        assert_eq!(slots.len(), 6, "one slot per tire");
+        let done = mg.finish();
+        let m = done[0].summary("b");
+        assert_eq!(m.axles, 3, "{m:?}");
     }
 }
