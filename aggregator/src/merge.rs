@@ -145,7 +145,29 @@ struct TirePoint {
     cov: [[f64; 2]; 2],
     /// Timing 1σ (s).
     sigma_t: f64,
+    /// The node's tire that made it ([`tire_tag`]).
+    tire: u64,
 }
+
+/// A node's tire (camera, camera track, tire id) as one number.
+fn tire_tag(camera: &str, track: u64, tire: u32) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (camera, track, tire).hash(&mut h);
+    h.finish()
+}
+
+/// The width of the kernel (m) of the density of pieces along the
+/// vehicle whose peaks are the axles ([`axle_centres`]).
+const AXLE_KERNEL_M: f64 = 0.15;
+
+/// The density's sampling along the vehicle (m).
+const AXLE_GRID_M: f64 = 0.02;
+
+/// A piece joins an axle within this distance along the vehicle (m): half
+/// a tandem's 1.3 m less a margin. Farther, it is between axles, a false
+/// detection (a mask of two tires, of the truck passing), and is left out.
+const AXLE_JOIN_M: f64 = 0.5;
 
 #[derive(Debug, Clone, Default)]
 struct Slot {
@@ -198,6 +220,27 @@ impl Slot {
                 / stt
         };
         (stt > 0.0).then(|| [slope(&|p| p.x), slope(&|p| p.y)])
+    }
+
+    /// The slot's observations cut by the node tire that made them, each a
+    /// slot of its own (side, bins, best and hits).
+    fn pieces(&self) -> Vec<Slot> {
+        let mut by: BTreeMap<u64, Slot> = BTreeMap::new();
+        for (&b, pts) in &self.bins {
+            for p in pts {
+                let s = by.entry(p.tire).or_insert_with(|| Slot {
+                    side: self.side,
+                    ..Slot::default()
+                });
+                let trace = |q: &TirePoint| q.cov[0][0] + q.cov[1][1];
+                if s.best.is_none_or(|q| trace(p) < trace(&q)) {
+                    s.best = Some(*p);
+                }
+                s.hits += 1;
+                s.bins.entry(b).or_default().push(*p);
+            }
+        }
+        by.into_values().collect()
     }
 
     /// The median Y of the slot's observations in each of its bins.
@@ -593,32 +636,37 @@ impl Vehicle {
     }
 
     /// The fused records of the whole passage. Slots seen rarely (fewer
-    /// than `min_slot_hits`, or than a fifth of the best slot's hits) or
-    /// off their side's line of tires, or moving unlike the vehicle
-    /// ([`SLOT_SPEED_TOLERANCE`]), are dropped as false detections; the
-    /// rest, placed along the vehicle ([`Vehicle::along`]), are clustered
-    /// into axles along the direction of travel (a new axle
-    /// where the gap exceeds [`AXLE_GAP_M`]), both sides together, so that
-    /// an axle's N and S tires get the same number and a tire split over
-    /// two slots is one again.
+    /// than `min_slot_hits`, or than a fifth of the best slot's hits) are
+    /// dropped as false detections; the rest are cut into pieces, one per
+    /// node tire: a slot can hold different tires at different times (a
+    /// side hidden for seconds comes back to slots others took meanwhile;
+    /// the nodes' tire ids are not the merge's), a node's tire is one
+    /// tire. Pieces off their side's line of tires or moving unlike the
+    /// vehicle ([`SLOT_SPEED_TOLERANCE`]) are dropped. The rest, placed
+    /// along the vehicle ([`Vehicle::along`]), are clustered into axles
+    /// along the direction of travel ([`axle_centres`]), both sides
+    /// together, so that an axle's N and S tires get the same number and a
+    /// tire split over two slots is one again; every piece joins the axle
+    /// nearest it, within [`AXLE_JOIN_M`].
     fn records(&self, params: &MergeParams) -> Vec<FusedRecord> {
         let dir = if self.v[0] >= 0.0 { 1.0 } else { -1.0 };
         let class = self.class();
         let best = self.slots.iter().map(|s| s.hits).max().unwrap_or(0);
         let floor = params.min_slot_hits.max(best / 5);
         let frequent: Vec<&Slot> = self.slots.iter().filter(|s| s.hits >= floor).collect();
-        // A side's outer tires lie on one line along the vehicle: a slot
+        // A side's outer tires lie on one line along the vehicle: a piece
         // off that line (the median of the side's slots) by more than
         // LATERAL_TOLERANCE_M is something else (an inner tire, a shadow).
-        // A slot's Y is its observations' median: the most precise single
+        // A piece's Y is its observations' median: the most precise single
         // one can be far off (a near-range mask).
         // The line moves with the vehicle (a lane change moves it metres):
         // at each bin it is the median of the side's slots within
-        // LINE_WINDOW_BINS, and a slot's distance from it the median over
-        // the slot's bins.
+        // LINE_WINDOW_BINS, and a piece's distance from it the median over
+        // its bins.
         let (line_n, line_s) = (side_line(&frequent, Side::N), side_line(&frequent, Side::S));
-        let kept: Vec<&Slot> = frequent
-            .into_iter()
+        let pieces: Vec<Slot> = frequent
+            .iter()
+            .flat_map(|s| s.pieces())
             .filter(|s| {
                 let line = if s.side == Some(Side::N) {
                     &line_n
@@ -634,25 +682,31 @@ impl Vehicle {
                 })
             })
             .collect();
-        let along = self.along(&kept, dir, params.period_ns);
-        let mut placed: Vec<(f64, &Slot)> = kept
-            .into_iter()
+        let refs: Vec<&Slot> = pieces.iter().collect();
+        let along = self.along(&refs, dir, params.period_ns);
+        let mut placed: Vec<(f64, &Slot)> = pieces
+            .iter()
             .zip(along)
             .filter_map(|(s, a)| Some((a?, s)))
             .collect();
         placed.sort_by(|a, b| b.0.total_cmp(&a.0));
-        // (axle, side) → the bins of every slot there.
+        let centres = axle_centres(&placed);
+        // (axle, side) → the bins of every piece there.
         let mut axles: BTreeMap<(u32, Side), BTreeMap<i64, Vec<TirePoint>>> = BTreeMap::new();
-        let mut axle = 0u32;
-        let mut prev: Option<f64> = None;
-        for (along, slot) in placed {
-            if prev.is_some_and(|p| p - along > AXLE_GAP_M) {
-                axle += 1;
+        for (along, piece) in placed {
+            let nearest = centres
+                .iter()
+                .enumerate()
+                .map(|(k, c)| (k, (c - along).abs()))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let (Some((axle, d)), Some(side)) = (nearest, piece.side) else {
+                continue;
+            };
+            if d > AXLE_JOIN_M {
+                continue;
             }
-            prev = Some(along);
-            let Some(side) = slot.side else { continue };
-            let bins = axles.entry((axle, side)).or_default();
-            for (&b, pts) in &slot.bins {
+            let bins = axles.entry((axle as u32, side)).or_default();
+            for (&b, pts) in &piece.bins {
                 bins.entry(b).or_default().extend(pts.iter().copied());
             }
         }
@@ -837,6 +891,68 @@ impl Vehicle {
         let y = cov[1][0] * vec[0] + cov[1][1] * vec[1];
         Some((x, y, cov[0][0].sqrt(), cov[1][1].sqrt()))
     }
+}
+
+/// The axles' places along the vehicle, front first, from the `placed`
+/// pieces (along, piece): the peaks of the pieces' density along the
+/// vehicle (a Gaussian kernel of [`AXLE_KERNEL_M`] per piece, weighted by
+/// its observations), the lower of two peaks within [`AXLE_GAP_M`] left
+/// out, and a peak whose pieces (those within [`AXLE_JOIN_M`]) hold under
+/// a fifth of the best peak's observations taken for false detections;
+/// each place the weighted mean of its pieces. A density, not the gaps
+/// between pieces: a few pieces between a tandem's axles (masks of both
+/// tires, seen far off) would chain the two into one.
+fn axle_centres(placed: &[(f64, &Slot)]) -> Vec<f64> {
+    let (Some(hi), Some(lo)) = (placed.first().map(|p| p.0), placed.last().map(|p| p.0)) else {
+        return Vec::new();
+    };
+    let density = |a: f64| -> f64 {
+        placed
+            .iter()
+            .map(|(x, s)| s.hits as f64 * (-0.5 * ((a - x) / AXLE_KERNEL_M).powi(2)).exp())
+            .sum()
+    };
+    let steps = ((hi - lo) / AXLE_GRID_M).ceil() as usize + 2;
+    let grid: Vec<(f64, f64)> = (0..=steps)
+        .map(|k| {
+            let a = lo - AXLE_GRID_M + k as f64 * AXLE_GRID_M;
+            (a, density(a))
+        })
+        .collect();
+    let mut peaks: Vec<(f64, f64)> = grid
+        .windows(3)
+        .filter(|w| w[1].1 > w[0].1 && w[1].1 >= w[2].1)
+        .map(|w| w[1])
+        .collect();
+    // Highest first; a peak within AXLE_GAP_M of a higher one is part of it.
+    peaks.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let mut kept: Vec<f64> = Vec::new();
+    for (a, _) in peaks {
+        if kept.iter().all(|k| (k - a).abs() > AXLE_GAP_M) {
+            kept.push(a);
+        }
+    }
+    // Each peak's pieces: Σ hits · along, Σ hits.
+    let mut mass = vec![(0.0, 0.0); kept.len()];
+    for (x, s) in placed {
+        let nearest = kept
+            .iter()
+            .enumerate()
+            .map(|(k, c)| (k, (c - x).abs()))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((k, _)) = nearest.filter(|n| n.1 <= AXLE_JOIN_M) {
+            mass[k].0 += s.hits as f64 * x;
+            mass[k].1 += s.hits as f64;
+        }
+    }
+    let most = mass.iter().map(|m| m.1).fold(0.0, f64::max);
+    let mut centres: Vec<f64> = mass
+        .into_iter()
+        .filter(|m| m.1 > 0.0 && m.1 >= most / 5.0)
+        .map(|m| m.0 / m.1)
+        .collect();
+    centres.sort_by(|a, b| b.total_cmp(a));
+    centres
 }
 
 /// The weighted least-squares positions of `members` (slot indices) from
@@ -1063,6 +1179,7 @@ impl Merger {
                             y: w.y,
                             cov: w.cov,
                             sigma_t,
+                            tire: tire_tag(&msg.camera, v.track, t.tire),
                         },
                     ))
                 })
@@ -1675,6 +1792,7 @@ mod tests {
                     y,
                     cov: [[0.01, 0.0], [0.0, 0.01]],
                     sigma_t: 0.0,
+                    tire: 0,
                 });
             }
             s
@@ -1799,6 +1917,93 @@ mod tests {
         assert_eq!(mg.active(), 0);
         assert_eq!(done[0].class, "dump_truck");
         assert!(mg.take_dropped().is_empty());
+    }
+
+    #[test]
+    fn a_slot_holding_two_tires_in_turn_is_cut_into_the_nodes_tires() {
+        // A truck's N side at 10 m/s for 4 s, in slots as a passing truck
+        // leaves them: one holds the front tire (node tire 1) for 2 s, then
+        // the middle one (2); another the middle (3), then the rear (4);
+        // the rear throughout (5); the front for the last 2 s (6). And a
+        // mask of both tandem tires, between them, for 1 s (7).
+        let at = |axle: f64, b: i64| {
+            let t = tires(0.0, 10.0, 1.8, b * FRAME);
+            let x = |a: u32| {
+                t.iter()
+                    .find(|p| p.0 == a && p.1 == Side::N)
+                    .map_or(0.0, |p| p.2)
+            };
+            let (lo, frac) = (axle.floor() as u32, axle.fract());
+            let x = x(lo) + frac * (x(lo + 1) - x(lo));
+            (x, 3.0)
+        };
+        let slot = |parts: &[(f64, std::ops::Range<i64>, u64)]| {
+            let mut s = Slot {
+                side: Some(Side::N),
+                ..Slot::default()
+            };
+            for (axle, bins, tire) in parts {
+                for b in bins.clone() {
+                    let (x, y) = at(*axle, b);
+                    let e = if b % 2 == 0 { 0.01 } else { -0.01 };
+                    let p = TirePoint {
+                        t: b * FRAME,
+                        x: x + e,
+                        y: y - e,
+                        cov: [[0.0004, 0.0], [0.0, 0.0004]],
+                        sigma_t: 0.0,
+                        tire: *tire,
+                    };
+                    s.best.get_or_insert(p);
+                    s.hits += 1;
+                    s.bins.entry(b).or_default().push(p);
+                }
+            }
+            s
+        };
+        let vehicle = Vehicle {
+            id: 1,
+            classes: BTreeMap::new(),
+            cameras: BTreeSet::new(),
+            slots: vec![
+                slot(&[(0.0, 0..60, 1), (1.0, 60..120, 2)]),
+                slot(&[(1.0, 0..60, 3), (2.0, 60..120, 4)]),
+                slot(&[(2.0, 0..120, 5)]),
+                slot(&[(0.0, 60..120, 6)]),
+                slot(&[(1.5, 30..60, 7)]),
+            ],
+            tire_slots: HashMap::new(),
+            v: [10.0, 0.0],
+            v_weight: 1.0,
+            v_time: 0,
+            last_ns: 119 * FRAME,
+            anchor: None,
+        };
+        let params = MergeParams {
+            smooth: None,
+            ..MergeParams::default()
+        };
+        let records = vehicle.records(&params);
+        let axles: BTreeSet<u32> = records.iter().map(|r| r.axle).collect();
+        assert_eq!(axles, BTreeSet::from([0, 1, 2]));
+        for r in &records {
+            let (x, y) = at(f64::from(r.axle), r.time_ns / FRAME);
+            let e = (r.x - x).hypot(r.y - y);
+            assert!(
+                e < 0.03,
+                "axle {} at bin {}: {e:.3} m off",
+                r.axle,
+                r.time_ns / FRAME
+            );
+        }
+        // Every bin has its three tires.
+        for b in 0..120 {
+            assert_eq!(
+                records.iter().filter(|r| r.time_ns == b * FRAME).count(),
+                3,
+                "bin {b}"
+            );
+        }
     }
 
     #[test]
