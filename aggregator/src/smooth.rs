@@ -1092,6 +1092,36 @@ mod tests {
         assert!(rms(&er) < 0.03, "rigid {}", rms(&er));
     }
 
+    /// Where the test truck's tire (`axle`, at `along[axle]` m from the
+    /// reference, `side` ±1.2 m across) is at grid time `k`.
+    fn place(along: &[f64], k: i64, axle: usize, side: Side) -> (f64, f64) {
+        let (x, y) = truth(k * FRAME);
+        let dy = if side == Side::N { 1.2 } else { -1.2 };
+        (x + along[axle], y + dy)
+    }
+
+    /// 120 frames of every tire of the test truck, each `bias(axle, side)`
+    /// off along X, with 2 cm noise (seed `seed`).
+    fn truck_records(
+        along: &[f64],
+        seed: u64,
+        bias: impl Fn(usize, Side) -> f64,
+    ) -> Vec<FusedRecord> {
+        let e = normals(seed, 4000);
+        let mut next = e.iter().copied();
+        let mut records = Vec::new();
+        for k in 0..120i64 {
+            for axle in 0..along.len() {
+                for side in [Side::N, Side::S] {
+                    let (x, y) = place(along, k, axle, side);
+                    let p = (x + bias(axle, side), y);
+                    records.push(noisy(k * FRAME, axle, side, p, 0.02, &mut next));
+                }
+            }
+        }
+        records
+    }
+
     #[test]
     fn a_mean_velocity_off_the_trucks_heading_leaves_its_axles_square() {
         // The truck runs straight along X, but the passage's mean velocity
@@ -1100,23 +1130,9 @@ mod tests {
         // truck; the body turned to that line keeps each axle's two tires
         // at one X (unturned, their shared place along the tilted axes puts
         // N 6 cm behind and S 6 cm ahead).
-        let e = normals(23, 4000);
-        let mut next = e.iter().copied();
         let along = [0.0, -3.6, -4.9];
-        let place = |k: i64, axle: usize, side: Side| {
-            let (x, y) = truth(k * FRAME);
-            let dy = if side == Side::N { 1.2 } else { -1.2 };
-            (x + along[axle], y + dy)
-        };
-        let mut records = Vec::new();
-        for k in 0..120i64 {
-            for axle in 0..3 {
-                for side in [Side::N, Side::S] {
-                    let p = place(k, axle, side);
-                    records.push(noisy(k * FRAME, axle, side, p, 0.02, &mut next));
-                }
-            }
-        }
+        let place = |k: i64, axle: usize, side: Side| place(&along, k, axle, side);
+        let records = truck_records(&along, 23, |_, _| 0.0);
         let tilt = 3f64.to_radians().tan();
         let s = smooth_passage(
             &records,
@@ -1148,29 +1164,14 @@ mod tests {
         // the deck, N ahead and S behind; the axle's two tires on one line
         // across the truck cancel that. A third "axle" whose N and S slots
         // are 1 m apart along (not one axle) keeps them apart.
-        let e = normals(17, 4000);
-        let mut next = e.iter().copied();
         let along = [0.0, -3.6, -4.9, -8.0];
         let bias = |axle: usize, side: Side| match (axle, side) {
             (3, Side::N) => 1.0,
             (_, Side::N) => 0.06,
             _ => -0.06,
         };
-        let place = |k: i64, axle: usize, side: Side| {
-            let (x, y) = truth(k * FRAME);
-            let dy = if side == Side::N { 1.2 } else { -1.2 };
-            (x + along[axle], y + dy)
-        };
-        let mut records = Vec::new();
-        for k in 0..120i64 {
-            for axle in 0..4 {
-                for side in [Side::N, Side::S] {
-                    let (x, y) = place(k, axle, side);
-                    let p = (x + bias(axle, side), y);
-                    records.push(noisy(k * FRAME, axle, side, p, 0.02, &mut next));
-                }
-            }
-        }
+        let place = |k: i64, axle: usize, side: Side| place(&along, k, axle, side);
+        let records = truck_records(&along, 17, bias);
         let s = smooth_passage(&records, [22.0, 0.0], FRAME, &SmoothParams::default());
         assert_eq!(s.records.len(), 120 * 8);
         for axle in 0..4 {
