@@ -165,7 +165,8 @@ impl Outputs {
                 seen_s = format_args!("{:.2}", (d.last_ns - d.first_ns) as f64 * 1e-9),
                 observations = d.observations,
                 cameras = %d.cameras.join(","),
-                "dropped: seen too briefly to be a vehicle"
+                "dropped: {}",
+                d.reason
             );
             self.report.dropped += 1;
         }

@@ -42,8 +42,9 @@
 //!   complete and returned by [`Merger::poll`], each tire's series
 //!   smoothed ([`crate::smooth`]), with its summary
 //!   ([`Passage::summary`]: direction, lanes, speed profile, axles). One
-//!   seen for less than `min_passage_ns` is a false detection and is
-//!   dropped ([`Merger::take_dropped`] says which).
+//!   seen for less than `min_passage_ns`, or with no tire followed
+//!   steadily, is a false detection and is dropped
+//!   ([`Merger::take_dropped`] says which and why).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
@@ -1121,17 +1122,28 @@ impl Passage {
     }
 }
 
-/// A vehicle dropped as a false detection: seen for less than
-/// [`MergeParams::min_passage_ns`].
+/// A vehicle dropped as a false detection ([`Merger::take_dropped`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dropped {
     pub vehicle: u64,
+    /// Why: [`TOO_BRIEF`] or [`NOT_STEADY`].
+    pub reason: &'static str,
     pub first_ns: i64,
     pub last_ns: i64,
     /// Tire observations it had.
     pub observations: usize,
     pub cameras: Vec<String>,
 }
+
+/// [`Dropped::reason`]: seen for less than [`MergeParams::min_passage_ns`].
+pub const TOO_BRIEF: &str = "seen too briefly to be a vehicle";
+
+/// [`Dropped::reason`]: no tire of it was followed for
+/// [`SLOT_SPEED_MIN_POINTS`] observations over [`SLOT_SPEED_SPAN_NS`] (its
+/// points jump about: on `t02`, a track of cam07 whose tires moved 1.4 m
+/// from one frame to the next gave a "vehicle" of 43 m/s, every later
+/// point a slot of its own and 56 axles).
+pub const NOT_STEADY: &str = "no tire followed steadily";
 
 /// The merge. See the module docs.
 #[derive(Debug)]
@@ -1292,13 +1304,22 @@ impl Merger {
     }
 
     /// The completed passage of `v`; `None` (and `v` in the dropped
-    /// list) if it was seen too briefly to be a vehicle.
+    /// list) if it was seen too briefly to be a vehicle, or none of its
+    /// tires was followed steadily.
     fn passage(&mut self, mut v: Vehicle) -> Option<Passage> {
         self.bindings.retain(|_, id| *id != v.id);
         let first_ns = self.first_seen.remove(&v.id).unwrap_or(v.last_ns);
-        if v.last_ns - first_ns < self.params.min_passage_ns {
+        let reason = if v.last_ns - first_ns < self.params.min_passage_ns {
+            Some(TOO_BRIEF)
+        } else if v.slots.iter().all(|s| s.velocity().is_none()) {
+            Some(NOT_STEADY)
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
             self.dropped.push(Dropped {
                 vehicle: v.id,
+                reason,
                 first_ns,
                 last_ns: v.last_ns,
                 observations: v.slots.iter().map(|s| s.hits).sum(),
@@ -2041,7 +2062,42 @@ mod tests {
         assert_eq!(dropped[0].last_ns - dropped[0].first_ns, 5 * FRAME);
         assert_eq!(dropped[0].observations, 6 * 3);
         assert_eq!(dropped[0].cameras, ["a"]);
+        assert_eq!(dropped[0].reason, TOO_BRIEF);
         assert!(mg.take_dropped().is_empty(), "taken once");
+    }
+
+    #[test]
+    fn a_track_whose_tires_jump_about_is_no_vehicle() {
+        // Beside a truck, a track for 2 s whose three "tires" land 1–2 m
+        // apart from frame to frame: a velocity of tens of m/s from its
+        // first two frames, then every point a slot of its own.
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..60i64 {
+            let mut m = message(
+                "a",
+                Side::N,
+                (0.0, 200.0),
+                k * FRAME,
+                &[(1, 10.0, 22.0, -1.8)],
+                0.0,
+            );
+            let jump = [0.0, 1.4, -0.6, 2.1, 0.8][k as usize % 5];
+            let ghost = message(
+                "a",
+                Side::S,
+                (0.0, 200.0),
+                k * FRAME,
+                &[(2, 150.0 + jump, 1e-9, 2.0)],
+                0.0,
+            );
+            m.vehicles.extend(ghost.vehicles);
+            mg.push(&m);
+        }
+        let done = mg.finish();
+        assert_eq!(done.len(), 1, "the truck only");
+        let dropped = mg.take_dropped();
+        assert_eq!(dropped.len(), 1, "{dropped:?}");
+        assert_eq!(dropped[0].reason, NOT_STEADY);
     }
 
     #[test]
