@@ -412,6 +412,8 @@ impl Perception {
                 (tr.bbox.y1 + tr.bbox.y2) / 2.0,
             );
             let travel = travel_direction(&mapping, tr.velocity, centre);
+            let bottom = (centre.0, tr.bbox.y2);
+            let along_dir = world_direction(&mapping, travel, bottom);
             let dims = (img.width, img.height);
             let cell_px = self.tires.layout().cell_px(&lb);
             let mut found = Vec::new();
@@ -434,7 +436,13 @@ impl Perception {
                     t.masks += ms(t0);
                 }
                 let t0 = Instant::now();
-                let cp = mask.as_ref().and_then(|m| contact_point(m, travel));
+                // The contact rule's tangent is the road's direction under
+                // the tire, not the vehicle box's motion: near a camera the
+                // box grows and leaves the image, and its centre's line to
+                // the vanishing point is not the tire's.
+                let at = ((d.bbox.x1 + d.bbox.x2) / 2.0, d.bbox.y2);
+                let road = road_direction(&mapping, at).unwrap_or(travel);
+                let cp = mask.as_ref().and_then(|m| contact_point(m, road));
                 t.contact += ms(t0);
                 if let Some(cp) = cp {
                     found.push((d.score, cp, d.bbox.x2 - d.bbox.x1));
@@ -467,8 +475,6 @@ impl Perception {
             if self.params.near_side_only {
                 tires = self.near_side(tr.id, &mapping, tires);
             }
-            let bottom = (centre.0, tr.bbox.y2);
-            let along_dir = world_direction(&mapping, travel, bottom);
             let ids = self.assign_tires(tr.id, f.frame, centre, travel, along_dir, &tires);
             let mut obs: Vec<TireObservation> = tires
                 .iter()
@@ -676,6 +682,16 @@ fn travel_direction(mapping: &DeckMapping, velocity: (f32, f32), centre: (f32, f
         }
     }
     (1.0, 0.0)
+}
+
+/// The image of the deck's X axis at pixel `at`: the road's direction
+/// under a tire there (vehicles drive along the bridge; a lane change's
+/// yaw of a few degrees is left out); `None` where the mapping cannot say.
+fn road_direction(mapping: &DeckMapping, at: (f32, f32)) -> Option<(f32, f32)> {
+    let p = mapping.map(f64::from(at.0), f64::from(at.1), [[0.0; 2]; 2])?;
+    let a = mapping.project(p.x, p.y)?;
+    let b = mapping.project(p.x + 1.0, p.y)?;
+    Some(((b.0 - a.0) as f32, (b.1 - a.1) as f32))
 }
 
 /// The deck direction (unit) of image direction `travel` at pixel `at`.
