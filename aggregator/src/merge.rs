@@ -545,6 +545,47 @@ impl Vehicle {
         self.distance(&tires).is_some_and(|d| d <= gate_m)
     }
 
+    /// Whether the body of this vehicle at time `t` covers (`x`, `y`): the
+    /// box of its slots seen at least [`BODY_MIN_HITS`] times, where
+    /// predicted at `t` ([`Vehicle::slot_at`]), grown by
+    /// [`BODY_MARGIN_M`].
+    fn covers(&self, t: i64, x: f64, y: f64) -> bool {
+        let mut b = [
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for s in self.slots.iter().filter(|s| s.hits >= BODY_MIN_HITS) {
+            if let Some((sx, sy)) = self.slot_at(s, t) {
+                b = [b[0].min(sx), b[1].max(sx), b[2].min(sy), b[3].max(sy)];
+            }
+        }
+        (b[0] - BODY_MARGIN_M..=b[1] + BODY_MARGIN_M).contains(&x)
+            && (b[2] - BODY_MARGIN_M..=b[3] + BODY_MARGIN_M).contains(&y)
+    }
+
+    /// Whether most of this vehicle's observations lie within the body of
+    /// one of `others` that was seen more ([`Vehicle::covers`]); whichever
+    /// way either moves (a fragment's own velocity can be anything).
+    fn inside_another(&self, others: &[&Vehicle]) -> bool {
+        let mine: usize = self.slots.iter().map(|s| s.hits).sum();
+        let points: Vec<&TirePoint> = self
+            .slots
+            .iter()
+            .flat_map(|s| s.bins.values().flatten())
+            .collect();
+        !points.is_empty()
+            && others.iter().any(|o| {
+                let theirs: usize = o.slots.iter().map(|s| s.hits).sum();
+                if theirs <= mine || o.v_weight <= 0.0 {
+                    return false;
+                }
+                let inside = points.iter().filter(|p| o.covers(p.t, p.x, p.y)).count();
+                2 * inside >= points.len()
+            })
+    }
+
     /// Takes `other`'s slots and observations.
     fn absorb(&mut self, other: Vehicle) {
         for (c, n) in other.classes {
@@ -1145,6 +1186,18 @@ pub const TOO_BRIEF: &str = "seen too briefly to be a vehicle";
 /// point a slot of its own and 56 axles).
 pub const NOT_STEADY: &str = "no tire followed steadily";
 
+/// [`Dropped::reason`]: most of its points lay within the body of another,
+/// larger vehicle ([`Vehicle::inside_another`]):
+/// vehicles do not overlap, so it was a fragment of that one its tires
+/// did not match (on `t09`'s middle pairs, a track of 0.5 s while the
+/// trucks passed).
+pub const INSIDE: &str = "inside another vehicle";
+
+/// A vehicle's body, for [`Vehicle::covers`]: its slots seen at least
+/// this often, grown by [`BODY_MARGIN_M`] along and across.
+const BODY_MIN_HITS: usize = 10;
+const BODY_MARGIN_M: f64 = 0.5;
+
 /// The merge. See the module docs.
 #[derive(Debug)]
 pub struct Merger {
@@ -1289,13 +1342,32 @@ impl Merger {
             .into_iter()
             .partition(|v| now_ns - v.last_ns > idle);
         self.vehicles = keep;
-        done.into_iter().filter_map(|v| self.passage(v)).collect()
+        self.complete(done)
     }
 
     /// Every remaining passage (at the end of the input).
     pub fn finish(&mut self) -> Vec<Passage> {
         let all = std::mem::take(&mut self.vehicles);
-        all.into_iter().filter_map(|v| self.passage(v)).collect()
+        self.complete(all)
+    }
+
+    /// The passages of the vehicles `done`, each checked against every
+    /// other vehicle, on the deck still or done with it.
+    fn complete(&mut self, done: Vec<Vehicle>) -> Vec<Passage> {
+        let inside: Vec<bool> = (0..done.len())
+            .map(|i| {
+                let others: Vec<&Vehicle> = self
+                    .vehicles
+                    .iter()
+                    .chain(done.iter().enumerate().filter(|o| o.0 != i).map(|o| o.1))
+                    .collect();
+                done[i].inside_another(&others)
+            })
+            .collect();
+        done.into_iter()
+            .zip(inside)
+            .filter_map(|(v, inside)| self.passage(v, inside))
+            .collect()
     }
 
     /// The vehicles dropped since the last call, as false detections.
@@ -1304,15 +1376,18 @@ impl Merger {
     }
 
     /// The completed passage of `v`; `None` (and `v` in the dropped
-    /// list) if it was seen too briefly to be a vehicle, or none of its
-    /// tires was followed steadily.
-    fn passage(&mut self, mut v: Vehicle) -> Option<Passage> {
+    /// list) if it was seen too briefly to be a vehicle, none of its tires
+    /// was followed steadily, or it lay `inside` another
+    /// ([`Vehicle::inside_another`]).
+    fn passage(&mut self, mut v: Vehicle, inside: bool) -> Option<Passage> {
         self.bindings.retain(|_, id| *id != v.id);
         let first_ns = self.first_seen.remove(&v.id).unwrap_or(v.last_ns);
         let reason = if v.last_ns - first_ns < self.params.min_passage_ns {
             Some(TOO_BRIEF)
         } else if v.slots.iter().all(|s| s.velocity().is_none()) {
             Some(NOT_STEADY)
+        } else if inside {
+            Some(INSIDE)
         } else {
             None
         };
@@ -2064,6 +2139,42 @@ mod tests {
         assert_eq!(dropped[0].cameras, ["a"]);
         assert_eq!(dropped[0].reason, TOO_BRIEF);
         assert!(mg.take_dropped().is_empty(), "taken once");
+    }
+
+    #[test]
+    fn a_fragment_inside_a_truck_is_no_vehicle() {
+        // Camera b's track for 1 s of one "tire" under the middle of the
+        // truck (2 m behind its front axle, 1.4 m in from its N tires,
+        // where none of the truck's tires is): a vehicle of its own by
+        // the gates, but within the truck's body.
+        let mut mg = Merger::new(MergeParams::default());
+        for k in 0..90i64 {
+            let t = k * FRAME;
+            let truck = [(1, 10.0, 10.0, -1.8)];
+            mg.push(&message("a", Side::N, (0.0, 200.0), t, &truck, 0.01));
+            mg.push(&message(
+                "c",
+                Side::S,
+                (0.0, 200.0),
+                t + 5 * MS,
+                &truck,
+                0.01,
+            ));
+            if (30..60).contains(&k) {
+                let mut m = message("b", Side::N, (0.0, 200.0), t, &[(5, 8.0, 10.0, -3.2)], 0.01);
+                m.vehicles[0].tires.truncate(1);
+                mg.push(&m);
+            }
+        }
+        let done = mg.finish();
+        assert_eq!(done.len(), 1, "the truck only");
+        assert_eq!(done[0].summary("b").axles, 3);
+        let dropped = mg.take_dropped();
+        assert_eq!(dropped.len(), 1, "{dropped:?}");
+        assert_eq!(
+            (dropped[0].reason, dropped[0].cameras.as_slice()),
+            (INSIDE, ["b".to_string()].as_slice())
+        );
     }
 
     #[test]
