@@ -394,8 +394,9 @@ fn assert_bars(o: &Outcome, vehicles: usize) {
     assert!(s.max_m <= 0.10 && s.p95_m <= 0.05, "errors\n{t}");
 }
 
-// Not met yet: the perception's contact points are not good enough (see
-// node/README.md and aggregator/README.md), so these run on demand.
+// The rest are not met yet: the perception's contact points are not good
+// enough (see node/README.md and aggregator/README.md), so they run on
+// demand.
 
 #[test]
 #[ignore = "the end-to-end accuracy bars are not met yet; run with --ignored"]
@@ -405,8 +406,9 @@ fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
     assert_bars(&run_chain("t07", &[4, 6], Some((26.0, 70.0))), 1);
 }
 
+/// Met (p50 3.7, p95 4.4, max 5.5 cm), so it runs with the others: about
+/// 3 minutes on two cores.
 #[test]
-#[ignore = "minutes, and the end-to-end accuracy bars are not met yet; run with --ignored"]
 fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
     let all: Vec<u32> = (0..16).collect();
     assert_bars(&run_chain("t07", &all, Some((0.0, 122.0))), 1);
