@@ -1100,6 +1100,17 @@ mod tests {
         (x + along[axle], y + dy)
     }
 
+    /// The mean error along X of the written points of one tire of the
+    /// test truck.
+    fn mean_x_error(records: &[FusedRecord], along: &[f64], axle: usize, side: Side) -> f64 {
+        let ex: Vec<f64> = records
+            .iter()
+            .filter(|r| r.axle as usize == axle && r.side == side)
+            .map(|r| r.x - place(along, r.time_ns / FRAME, axle, side).0)
+            .collect();
+        ex.iter().sum::<f64>() / ex.len().max(1) as f64
+    }
+
     /// 120 frames of every tire of the test truck, each `bias(axle, side)`
     /// off along X, with 2 cm noise (seed `seed`).
     fn truck_records(
@@ -1131,7 +1142,6 @@ mod tests {
         // at one X (unturned, their shared place along the tilted axes puts
         // N 6 cm behind and S 6 cm ahead).
         let along = [0.0, -3.6, -4.9];
-        let place = |k: i64, axle: usize, side: Side| place(&along, k, axle, side);
         let records = truck_records(&along, 23, |_, _| 0.0);
         let tilt = 3f64.to_radians().tan();
         let s = smooth_passage(
@@ -1141,15 +1151,7 @@ mod tests {
             &SmoothParams::default(),
         );
         for axle in 0..3 {
-            let mean = |side: Side| {
-                let ex: Vec<f64> = s
-                    .records
-                    .iter()
-                    .filter(|r| r.axle as usize == axle && r.side == side)
-                    .map(|r| r.x - place(r.time_ns / FRAME, axle, side).0)
-                    .collect();
-                ex.iter().sum::<f64>() / ex.len().max(1) as f64
-            };
+            let mean = |side: Side| mean_x_error(&s.records, &along, axle, side);
             let (n, s) = (mean(Side::N), mean(Side::S));
             assert!(
                 (n - s).abs() < 0.02,
@@ -1170,19 +1172,12 @@ mod tests {
             (_, Side::N) => 0.06,
             _ => -0.06,
         };
-        let place = |k: i64, axle: usize, side: Side| place(&along, k, axle, side);
         let records = truck_records(&along, 17, bias);
         let s = smooth_passage(&records, [22.0, 0.0], FRAME, &SmoothParams::default());
         assert_eq!(s.records.len(), 120 * 8);
         for axle in 0..4 {
             for side in [Side::N, Side::S] {
-                let ex: Vec<f64> = s
-                    .records
-                    .iter()
-                    .filter(|r| r.axle as usize == axle && r.side == side)
-                    .map(|r| r.x - place(r.time_ns / FRAME, axle, side).0)
-                    .collect();
-                let mean = ex.iter().sum::<f64>() / ex.len() as f64;
+                let mean = mean_x_error(&s.records, &along, axle, side);
                 // The gauge tire's bias moves every tire alike: compare
                 // with what the fit kept for the N and S tires apart.
                 let want = if axle == 3 { bias(axle, side) } else { 0.0 };
