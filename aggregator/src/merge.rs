@@ -233,15 +233,20 @@ impl Slot {
                     side: self.side,
                     ..Slot::default()
                 });
-                let trace = |q: &TirePoint| q.cov[0][0] + q.cov[1][1];
-                if s.best.is_none_or(|q| trace(p) < trace(&q)) {
-                    s.best = Some(*p);
-                }
-                s.hits += 1;
-                s.bins.entry(b).or_default().push(*p);
+                s.add(b, *p);
             }
         }
         by.into_values().collect()
+    }
+
+    /// Takes observation `p` into grid bin `bin`.
+    fn add(&mut self, bin: i64, p: TirePoint) {
+        let trace = |q: &TirePoint| q.cov[0][0] + q.cov[1][1];
+        if self.best.is_none_or(|b| trace(&p) < trace(&b)) {
+            self.best = Some(p);
+        }
+        self.hits += 1;
+        self.bins.entry(bin).or_default().push(p);
     }
 
     /// The median Y of the slot's observations in each of its bins.
@@ -511,13 +516,8 @@ impl Vehicle {
         self.track_body(i, &p);
         let bin = (p.t + params.period_ns / 2).div_euclid(params.period_ns);
         let s = &mut self.slots[i];
-        let trace = |q: &TirePoint| q.cov[0][0] + q.cov[1][1];
-        if s.best.is_none_or(|b| trace(&p) < trace(&b)) {
-            s.best = Some(p);
-        }
+        s.add(bin, p);
         s.last = Some(p);
-        s.hits += 1;
-        s.bins.entry(bin).or_default().push(p);
         self.last_ns = self.last_ns.max(p.t);
     }
 
@@ -2050,9 +2050,7 @@ mod tests {
                         sigma_t: 0.0,
                         tire: *tire,
                     };
-                    s.best.get_or_insert(p);
-                    s.hits += 1;
-                    s.bins.entry(b).or_default().push(p);
+                    s.add(b, p);
                 }
             }
             s
