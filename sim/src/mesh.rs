@@ -54,7 +54,16 @@ pub struct VehicleInstance<'a> {
     pub paint: [[f32; 3]; 4],
 }
 
-pub const TIRE_SEGMENTS: usize = 16;
+/// Facets of a tire's tread. The truth's contact point is under the axle
+/// on a round tire; with 16 facets the rendered tire touched the road up to
+/// 10 cm ahead of or behind it and stood up to 1 cm above it (a mean 3 mm:
+/// 2–4 cm along the deck at 30–50 m from a camera 5 m up), and the contact
+/// rule on the exact masks erred 6–8 px p95 within 10 m
+/// (`node/tests/contact_truth.rs`). 64 leave ±2.5 cm and 0.6 mm.
+pub const TIRE_SEGMENTS: usize = 64;
+/// The tread's light and dark stripes around a tire, as before the facets
+/// were refined (the models were trained on 16).
+const TREAD_STRIPES: usize = 16;
 const HUB_SECTORS: usize = 8;
 const TREAD_RGB: [[f32; 3]; 2] = [[34.0, 34.0, 34.0], [24.0, 24.0, 25.0]];
 const SIDEWALL_RGB: [f32; 3] = [40.0, 40.0, 41.0];
@@ -189,7 +198,7 @@ fn tire_tris(
             rim(k1, y_in, r),
             rim(k, y_in, r),
             n,
-            TREAD_RGB[k % 2],
+            TREAD_RGB[(k * TREAD_STRIPES / TIRE_SEGMENTS) % 2],
             id,
         );
     }
