@@ -112,6 +112,17 @@ impl Default for PipelineParams {
 /// while a crop around the tire alone gives cells of a few pixels. The
 /// tire found again there (the detection that overlaps it most, IoU ≥
 /// `min_iou`) replaces it; one that is not found keeps the first mask.
+///
+/// The defaults look again at nearly every tire (cells over 2 px), on a
+/// crop three times the tire's box: far off too, where a truck's crop
+/// gives cells of 4–5 px and the tire's own about 1.5. End to end on `t07`
+/// (all 16 cameras; cameras 4 and 6) that took the per-frame maximum tire
+/// error's p95 from 5.4 to 4.3 cm and from 6.6 to 5.0 cm, against looking
+/// again only at cells over 6 px on crops 4× the box (`node/README.md`).
+/// It costs a tire-model run per tire, the tire stage's time about 2.5×:
+/// `min_cell_px = 6`, `margin = 1.5` is the cheaper setting. Crops
+/// tighter than 3× the box (margin 0.6) lose the tire's context and now
+/// and then err by metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SecondPass {
     /// Look again only where a mask cell spans more image pixels than this.
@@ -125,8 +136,8 @@ pub struct SecondPass {
 impl Default for SecondPass {
     fn default() -> Self {
         Self {
-            min_cell_px: 6.0,
-            margin: 1.5,
+            min_cell_px: 2.0,
+            margin: 1.0,
             min_iou: 0.5,
         }
     }

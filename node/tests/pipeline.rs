@@ -21,7 +21,8 @@ const TIRE_RADIUS_M: f64 = 0.52;
 
 /// One camera of `t07` through the pipeline, scored against the truth.
 struct CameraRun {
-    tracks: std::collections::BTreeSet<u64>,
+    /// Each vehicle track: (first frame, last frame, frames reported).
+    tracks: std::collections::BTreeMap<u64, (u64, u64, u64)>,
     visible: usize,
     found: usize,
     /// Contact pixel error of each found tire (px).
@@ -50,7 +51,7 @@ impl CameraRun {
     fn report(&self, cam: u32) {
         let (h, n) = self.honest_total();
         eprintln!(
-            "t07 cam{cam:02}: tracks {:?}; {}/{} visible tires found; contact pixel error p50 {:.2} p95 {:.2} px; world error within 30 m p95 {:.3} max {:.3} m; {h}/{n} in the 90 % ellipse",
+            "t07 cam{cam:02}: tracks (first frame, last, frames) {:?}; {}/{} visible tires found; contact pixel error p50 {:.2} p95 {:.2} px; world error within 30 m p95 {:.3} max {:.3} m; {h}/{n} in the 90 % ellipse",
             self.tracks,
             self.found,
             self.visible,
@@ -126,7 +127,9 @@ fn run_camera(cam: u32) -> CameraRun {
             run.timings.push(msg.timings_ms);
         }
         for v in &msg.vehicles {
-            run.tracks.insert(v.track);
+            let e = run.tracks.entry(v.track).or_insert((k, k, 0));
+            e.1 = k;
+            e.2 += 1;
         }
         let reported: Vec<_> = msg.vehicles.iter().flat_map(|v| v.tires.iter()).collect();
         for p in pixel_truth(&rig, k, t, &motions, &image) {
