@@ -8,8 +8,9 @@
 #   deploy/eval.sh [OUT]        (default out/eval; writes EVAL.md and
 #                                EVAL-t07.png at the repository root)
 #
-# Env: SCENARIOS="t07 t09" to run some only (EVAL.md then lists those and
-# names the rest as not run); CAMERAS (default all); COVERED, the stretch
+# Env: SCENARIOS="t07 t09" to run some only (EVAL.md then lists those,
+# keeps the previous EVAL.md's rows of the rest, naming them as kept, and
+# names as not run any it has no row of); CAMERAS (default all); COVERED, the stretch
 # of deck scored (`A:B` in m; default 0:122, the deck, with all cameras,
 # the whole run otherwise: the approaches are no camera's); KEEP=1 keeps every
 # scenario's renders (large); REPORT_ONLY=1 writes EVAL.md from the
@@ -105,13 +106,32 @@ for n in names:
 commit = ", ".join(sorted(commits))
 scope = ("on X = {} to {} m, the times a vehicle is wholly there".format(*covered.split(":", 1))
          if ":" in covered else "on the whole run")
-missing = [n for n in sorted(desc) if n not in names]
-not_run = ("\nNot in this run: " + ", ".join(missing) + ".\n") if missing else ""
+# A scenario not run this time keeps its row of the previous EVAL.md (its
+# commit column says what made it), so the table can be brought up to date
+# a few scenarios at a time.
+previous = {}
+if md.exists():
+    for line in md.read_text().splitlines():
+        m = re.match(r"\| (t\d\d) \|", line)
+        if m:
+            previous[m.group(1)] = line
+kept = [n for n in sorted(desc) if n not in names and n in previous]
+missing = [n for n in sorted(desc) if n not in names and n not in previous]
+order = {n: i for i, n in enumerate(sorted(desc))}
+rows = [r for _, r in sorted(zip(names + kept, rows + [previous[n] for n in kept]),
+                             key=lambda x: order.get(x[0], len(order)))]
+not_run = ""
+if kept:
+    not_run += ("\nKept from the previous EVAL.md (not run this time; see their commit): "
+                + ", ".join(kept) + ".\n")
+if missing:
+    not_run += "\nNot in this run: " + ", ".join(missing) + ".\n"
 plot = "![t07: per-frame maximum tire error against the truck's X](EVAL-t07.png)" \
     if (root / "EVAL-t07.png").exists() else "(t07 not in this run: no plot)"
 md.write_text(f"""# Evaluation: Table 5.1 on the virtual test bridge
 
-Produced by `deploy/eval.sh` (commit `{commit}`, cameras: {cameras}): each
+Produced by `deploy/eval.sh` (cameras: {cameras}; each row names the commit it was
+run on, this run's `{commit}`): each
 scenario rendered with ground truth (camera sway on), each camera replayed
 at full speed by its own `deckwatch-node`, merged by `deckwatch-aggregator`
 over Zenoh on loopback, scored by `deckwatch-aggregator score` {scope}. Errors are
