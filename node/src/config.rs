@@ -141,6 +141,10 @@ pub struct TiresSection {
     /// Publish only the tires on the side facing the camera
     /// ([`crate::tires::side`]); the far side's are biased.
     pub near_side_only: bool,
+    /// The contact σ of tires partly hidden behind another tire of their
+    /// vehicle, as a multiple of the others' ([`crate::tires::hidden`]):
+    /// their masks are cut, their points biased along the road.
+    pub hidden_sigma_factor: f64,
 }
 
 impl Default for TiresSection {
@@ -154,6 +158,7 @@ impl Default for TiresSection {
             second_pass_margin: d.second_pass.unwrap_or_default().margin,
             tire_gate: d.tire_gate,
             near_side_only: d.near_side_only,
+            hidden_sigma_factor: d.hidden_sigma_factor,
         }
     }
 }
@@ -570,6 +575,12 @@ impl NodeConfig {
                 format!("{} is not in [0, 5]", ti.second_pass_margin),
             );
         }
+        if !(ti.hidden_sigma_factor.is_finite() && ti.hidden_sigma_factor >= 1.0) {
+            return bad(
+                "tires.hidden_sigma_factor",
+                format!("{} is not a factor of at least 1", ti.hidden_sigma_factor),
+            );
+        }
         if !(ti.tire_gate.is_finite() && ti.tire_gate > 0.0) {
             return bad(
                 "tires.tire_gate",
@@ -751,6 +762,7 @@ impl NodeConfig {
             }),
             tire_gate: self.tires.tire_gate,
             near_side_only: self.tires.near_side_only,
+            hidden_sigma_factor: self.tires.hidden_sigma_factor,
             motion: self.motion.enabled.then_some(MotionParams {
                 threshold: self.motion.threshold,
                 min_changed: self.motion.min_changed,
@@ -818,6 +830,10 @@ onnxruntime = "libort.so"
             (
                 "[tires]\nsecond_pass_min_cell_px = -1\n",
                 "tires.second_pass_min_cell_px",
+            ),
+            (
+                "[tires]\nhidden_sigma_factor = 0.5\n",
+                "tires.hidden_sigma_factor",
             ),
         ];
         for (extra, key) in cases {

@@ -43,6 +43,7 @@ use crate::detect::yolo::{BoxXyxy, DecodeParams, Mask, Region, Rgb};
 use crate::detect::DetectError;
 use crate::motion::{MotionGate, MotionParams};
 use crate::tires::contact::contact_point;
+use crate::tires::hidden::hidden_behind;
 use crate::tires::side::NearSide;
 use crate::track::appearance::{ColourHistogram, Embedder};
 use crate::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
@@ -80,6 +81,13 @@ pub struct PipelineParams {
     /// Publish only the tires on the side facing the camera
     /// ([`crate::tires::side`]).
     pub near_side_only: bool,
+    /// The contact σ of a tire whose box meets that of a tire lower in the
+    /// image, of the same vehicle, is this many times the others'
+    /// ([`crate::tires::hidden`]); 1 (the default) treats them alike.
+    /// With the current models 4 takes `t09`'s middle pairs from p95 15.5
+    /// to 10.3 cm and `t07` on 16 cameras from 4.3 to 7.9 cm: it unmasks
+    /// the models' own bias on each shoulder (`node/README.md`).
+    pub hidden_sigma_factor: f64,
     /// Skip the models on frames where nothing moves on the deck and no
     /// vehicle is tracked ([`crate::motion`]); `None` runs them always.
     pub motion: Option<MotionParams>,
@@ -100,6 +108,7 @@ impl Default for PipelineParams {
             second_pass: Some(SecondPass::default()),
             tire_gate: 0.6,
             near_side_only: true,
+            hidden_sigma_factor: 1.0,
             motion: Some(MotionParams::default()),
             check_every: 15,
         }
@@ -456,7 +465,7 @@ impl Perception {
                 let cp = mask.as_ref().and_then(|m| contact_point(m, road));
                 t.contact += ms(t0);
                 if let Some(cp) = cp {
-                    found.push((d.score, cp, d.bbox.x2 - d.bbox.x1));
+                    found.push((d.score, cp, d.bbox));
                 }
             }
             let t0 = Instant::now();
@@ -465,11 +474,18 @@ impl Perception {
             // on t07) does not shrink with the finer cell.
             let sigma2 = self.params.contact_sigma_px.powi(2)
                 + (self.params.contact_sigma_cells * cell_px).powi(2);
+            let boxes: Vec<BoxXyxy> = found.iter().map(|f| f.2).collect();
+            let hidden = hidden_behind(&boxes, 0.0);
             let mut tires = Vec::new();
-            for (score, cp, width) in &found {
+            for ((score, cp, bbox), hidden) in found.iter().zip(hidden) {
                 let (u, v) = cp.opencv();
+                let s2 = if hidden {
+                    sigma2 * self.params.hidden_sigma_factor.powi(2)
+                } else {
+                    sigma2
+                };
                 let world = mapping
-                    .map(f64::from(u), f64::from(v), [[sigma2, 0.0], [0.0, sigma2]])
+                    .map(f64::from(u), f64::from(v), [[s2, 0.0], [0.0, s2]])
                     .map(|p| WorldPoint {
                         x: p.x,
                         y: p.y,
@@ -478,7 +494,7 @@ impl Perception {
                 tires.push(FoundTire {
                     score: *score,
                     edge: (cp.u, cp.v),
-                    width: *width,
+                    width: bbox.x2 - bbox.x1,
                     pixel: [f64::from(u), f64::from(v)],
                     world,
                 });

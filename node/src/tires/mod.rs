@@ -4,6 +4,9 @@
 //!   support point of the mask across the travel direction, sub-pixel).
 //! - [`side`]: which of a vehicle's tires face the camera (the far side's
 //!   are left out).
+//! - [`hidden`]: tires partly hidden behind another of the same vehicle
+//!   (left out: their masks are cut where the road meets them).
 
 pub mod contact;
+pub mod hidden;
 pub mod side;
