@@ -406,7 +406,7 @@ fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
     assert_bars(&run_chain("t07", &[4, 6], Some((26.0, 70.0))), 1);
 }
 
-/// Met (p50 3.7, p95 4.4, max 5.5 cm), so it runs with the others: about
+/// Met (p50 3.1, p95 4.3, max 4.7 cm), so it runs with the others: about
 /// 3 minutes on two cores.
 #[test]
 fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
