@@ -474,8 +474,13 @@ impl Perception {
             // on t07) does not shrink with the finer cell.
             let sigma2 = self.params.contact_sigma_px.powi(2)
                 + (self.params.contact_sigma_cells * cell_px).powi(2);
-            let boxes: Vec<BoxXyxy> = found.iter().map(|f| f.2).collect();
-            let hidden = hidden_behind(&boxes, 0.0);
+            // Only when hidden tires are weighted apart (off by default).
+            let hidden = if self.params.hidden_sigma_factor > 1.0 {
+                let boxes: Vec<BoxXyxy> = found.iter().map(|f| f.2).collect();
+                hidden_behind(&boxes, 0.0)
+            } else {
+                vec![false; found.len()]
+            };
             let mut tires = Vec::new();
             for ((score, cp, bbox), hidden) in found.iter().zip(hidden) {
                 let (u, v) = cp.opencv();

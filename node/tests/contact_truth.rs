@@ -145,19 +145,19 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
             let mean = |i: usize| e.iter().map(|s| s[i]).sum::<f64>() / n;
             let mut px: Vec<f64> = e.iter().map(|s| s[0].hypot(s[1])).collect();
             px.sort_by(f64::total_cmp);
+            let p95 = px[(px.len() * 95 / 100).min(px.len() - 1)];
             eprintln!(
                 "cam{cam:02} {:>2}–{:<2} m: {} points; pixel p50 {:.2} p95 {:.2}, mean ({:+.2}, {:+.2}) px; world mean ({:+.3}, {:+.3}) m",
                 bin * 10,
                 bin * 10 + 10,
                 e.len(),
                 px[px.len() / 2],
-                px[(px.len() * 95 / 100).min(px.len() - 1)],
+                p95,
                 mean(0),
                 mean(1),
                 mean(2),
                 mean(3)
             );
-            let p95 = px[(px.len() * 95 / 100).min(px.len() - 1)];
             let (bar, bias) = if *bin == 0 { (3.0, 1.0) } else { (1.5, 0.3) };
             if e.len() >= 20 && (p95 > bar || mean(0).abs() > bias || mean(1).abs() > bias) {
                 failures.push(format!(

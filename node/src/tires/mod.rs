@@ -5,7 +5,8 @@
 //! - [`side`]: which of a vehicle's tires face the camera (the far side's
 //!   are left out).
 //! - [`hidden`]: tires partly hidden behind another of the same vehicle
-//!   (left out: their masks are cut where the road meets them).
+//!   (their masks are cut where the road meets them; the pipeline can
+//!   widen their σ).
 
 pub mod contact;
 pub mod hidden;
