@@ -28,6 +28,7 @@ use crate::deck::mapping::MapperParams;
 use crate::detect::yolo::DecodeParams;
 use crate::motion::MotionParams;
 use crate::pipeline::{PipelineParams, SecondPass};
+use crate::tires::contact::EdgeSnap;
 use crate::track::deepsort::DeepSortParams;
 
 pub use deckwatch_proto::config::ConfigError;
@@ -136,6 +137,13 @@ pub struct TiresSection {
     pub second_pass_min_cell_px: f64,
     /// That crop grows the tire's box by this share of its size per side.
     pub second_pass_margin: f32,
+    /// Snap each mask's bottom outline to the image's tire–road edge
+    /// within this share of the tire's height (0: never;
+    /// [`crate::tires::contact::EdgeSnap`]).
+    pub edge_snap_reach: f32,
+    /// The rise in brightness (grey levels from one row to the next) that
+    /// counts as that edge.
+    pub edge_snap_min_step: f32,
     /// A tire matches its previous track within this share of its width.
     pub tire_gate: f32,
     /// Publish only the tires on the side facing the camera
@@ -156,6 +164,8 @@ impl Default for TiresSection {
             contact_sigma_cells: d.contact_sigma_cells,
             second_pass_min_cell_px: d.second_pass.map_or(0.0, |p| p.min_cell_px),
             second_pass_margin: d.second_pass.unwrap_or_default().margin,
+            edge_snap_reach: d.edge_snap.map_or(0.0, |e| e.reach),
+            edge_snap_min_step: d.edge_snap.unwrap_or_default().min_step,
             tire_gate: d.tire_gate,
             near_side_only: d.near_side_only,
             hidden_sigma_factor: d.hidden_sigma_factor,
@@ -575,6 +585,24 @@ impl NodeConfig {
                 format!("{} is not in [0, 5]", ti.second_pass_margin),
             );
         }
+        if !(ti.edge_snap_reach.is_finite() && (0.0..=1.0).contains(&ti.edge_snap_reach)) {
+            return bad(
+                "tires.edge_snap_reach",
+                format!(
+                    "{} is not a share of the tire's height in [0, 1]",
+                    ti.edge_snap_reach
+                ),
+            );
+        }
+        if !(ti.edge_snap_min_step.is_finite() && ti.edge_snap_min_step > 0.0) {
+            return bad(
+                "tires.edge_snap_min_step",
+                format!(
+                    "{} is not a positive number of grey levels",
+                    ti.edge_snap_min_step
+                ),
+            );
+        }
         if !(ti.hidden_sigma_factor.is_finite() && ti.hidden_sigma_factor >= 1.0) {
             return bad(
                 "tires.hidden_sigma_factor",
@@ -753,6 +781,11 @@ impl NodeConfig {
                 n_init: t.n_init,
             },
             crop_margin: self.tires.crop_margin,
+            edge_snap: (self.tires.edge_snap_reach > 0.0).then(|| EdgeSnap {
+                reach: self.tires.edge_snap_reach,
+                min_step: self.tires.edge_snap_min_step,
+                ..EdgeSnap::default()
+            }),
             contact_sigma_px: self.tires.contact_sigma_px,
             contact_sigma_cells: self.tires.contact_sigma_cells,
             second_pass: (self.tires.second_pass_min_cell_px > 0.0).then(|| SecondPass {

@@ -42,7 +42,7 @@ use crate::detect::onnx::YoloModel;
 use crate::detect::yolo::{BoxXyxy, DecodeParams, Mask, Region, Rgb};
 use crate::detect::DetectError;
 use crate::motion::{MotionGate, MotionParams};
-use crate::tires::contact::contact_point;
+use crate::tires::contact::{contact_point_on, EdgeSnap};
 use crate::tires::hidden::hidden_behind;
 use crate::tires::side::NearSide;
 use crate::track::appearance::{ColourHistogram, Embedder};
@@ -75,6 +75,9 @@ pub struct PipelineParams {
     /// A second, closer look at each tire whose mask is coarse
     /// ([`SecondPass`]); `None` keeps the vehicle crop's masks.
     pub second_pass: Option<SecondPass>,
+    /// Snap each mask's bottom outline to the image's tire–road edge
+    /// ([`EdgeSnap`]); `None` takes the mask's outline as it is.
+    pub edge_snap: Option<EdgeSnap>,
     /// A tire matches its track of the previous frame within this share of
     /// its box width.
     pub tire_gate: f32,
@@ -106,6 +109,7 @@ impl Default for PipelineParams {
             contact_sigma_px: 1.5,
             contact_sigma_cells: 1.0,
             second_pass: Some(SecondPass::default()),
+            edge_snap: Some(EdgeSnap::default()),
             tire_gate: 0.6,
             near_side_only: true,
             hidden_sigma_factor: 1.0,
@@ -462,7 +466,8 @@ impl Perception {
                 // the vanishing point is not the tire's.
                 let at = ((d.bbox.x1 + d.bbox.x2) / 2.0, d.bbox.y2);
                 let road = road_direction(&mapping, at).unwrap_or(travel);
-                let cp = mask.as_ref().and_then(|m| contact_point(m, road));
+                let snap = self.params.edge_snap.as_ref().map(|s| (img, s));
+                let cp = mask.as_ref().and_then(|m| contact_point_on(m, road, snap));
                 t.contact += ms(t0);
                 if let Some(cp) = cp {
                     found.push((d.score, cp, d.bbox));

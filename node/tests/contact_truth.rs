@@ -11,8 +11,9 @@
 
 use std::collections::BTreeMap;
 
+use deckwatch_node::detect::yolo::Rgb;
 use deckwatch_node::detect::yolo::{Mask, Region};
-use deckwatch_node::tires::contact::contact_point;
+use deckwatch_node::tires::contact::{contact_point_on, EdgeSnap};
 use deckwatch_sim::math::v3;
 use deckwatch_sim::mesh::decode_id;
 use deckwatch_sim::record::{pixel_truth, render_frame};
@@ -73,11 +74,20 @@ fn distance(mask: &Mask, u: f64, v: f64) -> f64 {
     best
 }
 
-/// Per 10 m of ground distance with at least 20 points: pixel error p95
-/// ≤ 3 px within 10 m and ≤ 1.5 px beyond, and a mean signed error (the
-/// bias no averaging removes) within 0.3 px on each axis beyond 10 m, 1 px
-/// within (where a pixel is a few millimetres of deck: 64 facets leave
-/// +0.4–0.6 px down the image there, 1 cm towards the camera).
+/// Per 10 m of ground distance with at least 20 points, the rule on the
+/// masks alone: pixel error p95 ≤ 3 px within 10 m and ≤ 1.5 px beyond,
+/// and a mean signed error (the bias no averaging removes) within 0.3 px
+/// on each axis beyond 10 m, 1 px within (where a pixel is a few
+/// millimetres of deck: 64 facets leave +0.4–0.6 px down the image there,
+/// 1 cm towards the camera).
+///
+/// With the outline snapped to the rendered image's edge ([`EdgeSnap`],
+/// which the pipeline does to the model's coarse masks) an exact mask gets
+/// somewhat worse, and this holds it there: p95 ≤ 3.5 px within 10 m and
+/// ≤ 2.5 px beyond, bias within 1.2 and 0.8 px. On camera 4 (the N
+/// shoulder, tire faces in sun) the image's edge lies +0.2–0.5 px right
+/// and +0.2–0.7 px down from the id buffer's at 10–70 m, 4–13 cm towards
+/// the camera; on camera 6 (faces in shade) within 0.2 px.
 #[test]
 fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
     let mut failures = Vec::new();
@@ -87,8 +97,10 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
         let rig = Rig::new(cam, 1, DEFAULT_SWAY_DEG, 1280, 720).unwrap();
         let mut renderer = Renderer::new(rig.model);
         let look = Look::default();
-        // Per 10 m of ground distance: signed (du, dv) px and (ex, ey) m.
-        let mut bins: BTreeMap<u32, Vec<[f64; 4]>> = BTreeMap::new();
+        // Per way (mask alone, snapped) and 10 m of ground distance:
+        // signed (du, dv) px and (ex, ey) m.
+        let mut bins: BTreeMap<(&str, u32), Vec<[f64; 4]>> = BTreeMap::new();
+        let snap = EdgeSnap::default();
         for k in 0..scenario.frame_count() {
             let img = render_frame(&mut renderer, &rig, &motions, &look, 1, k).clone();
             let t = rig.frame_time(k);
@@ -113,41 +125,49 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
                 let px = |q| rig.pixel(&pose, q).0.unwrap();
                 let (a, b) = (px(c + v3(-0.5, 0.0, 0.0)), px(c + v3(0.5, 0.0, 0.0)));
                 let road = ((b.0 - a.0) as f32, (b.1 - a.1) as f32);
-                let Some(cp) = contact_point(mask, road) else {
-                    continue;
-                };
-                let (gu, gv) = cp.opencv();
-                let (du, dv) = (f64::from(gu) - u, f64::from(gv) - v);
-                // Pixel error to the deck through the local Jacobian.
-                let h = 0.01;
-                let (ax, bx) = (px(c + v3(h, 0.0, 0.0)), px(c + v3(0.0, h, 0.0)));
-                let j = [
-                    [(ax.0 - u) / h, (bx.0 - u) / h],
-                    [(ax.1 - v) / h, (bx.1 - v) / h],
-                ];
-                let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-                let ex = (j[1][1] * du - j[0][1] * dv) / det;
-                let ey = (-j[1][0] * du + j[0][0] * dv) / det;
-                let ground = (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
-                bins.entry((ground / 10.0) as u32)
-                    .or_default()
-                    .push([du, dv, ex, ey]);
+                let rgb = Rgb::new(img.width, img.height, &img.rgb).unwrap();
+                for (way, image) in [("mask", None), ("snapped", Some((&rgb, &snap)))] {
+                    let Some(cp) = contact_point_on(mask, road, image) else {
+                        continue;
+                    };
+                    let (gu, gv) = cp.opencv();
+                    let (du, dv) = (f64::from(gu) - u, f64::from(gv) - v);
+                    // Pixel error to the deck through the local Jacobian.
+                    let h = 0.01;
+                    let (ax, bx) = (px(c + v3(h, 0.0, 0.0)), px(c + v3(0.0, h, 0.0)));
+                    let j = [
+                        [(ax.0 - u) / h, (bx.0 - u) / h],
+                        [(ax.1 - v) / h, (bx.1 - v) / h],
+                    ];
+                    let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+                    let ex = (j[1][1] * du - j[0][1] * dv) / det;
+                    let ey = (-j[1][0] * du + j[0][0] * dv) / det;
+                    let ground =
+                        (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
+                    bins.entry((way, (ground / 10.0) as u32))
+                        .or_default()
+                        .push([du, dv, ex, ey]);
+                }
             }
         }
         // Every visible near-side tire of the truck's pass, nearly: not a
         // test that passes by scoring nothing.
-        let scored: usize = bins.values().map(Vec::len).sum();
+        let scored: usize = bins
+            .iter()
+            .filter(|((way, _), _)| *way == "mask")
+            .map(|(_, e)| e.len())
+            .sum();
         if scored < 200 {
             failures.push(format!("cam{cam:02}: only {scored} points scored"));
         }
-        for (bin, e) in &bins {
+        for ((way, bin), e) in &bins {
             let n = e.len() as f64;
             let mean = |i: usize| e.iter().map(|s| s[i]).sum::<f64>() / n;
             let mut px: Vec<f64> = e.iter().map(|s| s[0].hypot(s[1])).collect();
             px.sort_by(f64::total_cmp);
             let p95 = px[(px.len() * 95 / 100).min(px.len() - 1)];
             eprintln!(
-                "cam{cam:02} {:>2}–{:<2} m: {} points; pixel p50 {:.2} p95 {:.2}, mean ({:+.2}, {:+.2}) px; world mean ({:+.3}, {:+.3}) m",
+                "cam{cam:02} {way:>7} {:>2}–{:<2} m: {} points; pixel p50 {:.2} p95 {:.2}, mean ({:+.2}, {:+.2}) px; world mean ({:+.3}, {:+.3}) m",
                 bin * 10,
                 bin * 10 + 10,
                 e.len(),
@@ -158,10 +178,15 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
                 mean(2),
                 mean(3)
             );
-            let (bar, bias) = if *bin == 0 { (3.0, 1.0) } else { (1.5, 0.3) };
+            let (bar, bias) = match (*way, *bin) {
+                ("mask", 0) => (3.0, 1.0),
+                ("mask", _) => (1.5, 0.3),
+                (_, 0) => (3.5, 1.2),
+                _ => (2.5, 0.8),
+            };
             if e.len() >= 20 && (p95 > bar || mean(0).abs() > bias || mean(1).abs() > bias) {
                 failures.push(format!(
-                    "cam{cam:02} {}–{} m: p95 {p95:.2} px (≤ {bar}), mean ({:+.2}, {:+.2}) px (within ±{bias})",
+                    "cam{cam:02} {way} {}–{} m: p95 {p95:.2} px (≤ {bar}), mean ({:+.2}, {:+.2}) px (within ±{bias})",
                     bin * 10,
                     bin * 10 + 10,
                     mean(0),

@@ -23,7 +23,7 @@
 //! here are edge coordinates (pixel `i` covers `[i, i + 1)`), like the
 //! masks'; [`ContactPoint::opencv`] gives the OpenCV convention.
 
-use crate::detect::yolo::Mask;
+use crate::detect::yolo::{Mask, Rgb};
 
 /// A tire's contact point in the image.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,11 +62,103 @@ fn bottom_edge(mask: &Mask, col: usize) -> Option<f32> {
     Some(y_centre + t.clamp(0.0, 1.0))
 }
 
+/// Snapping a mask's bottom outline to the tire–road edge of the image.
+///
+/// The tire model's masks are decoded from prototypes at a quarter of its
+/// input, so their outline is soft and can sit a fraction of a cell off
+/// the tire's edge; at 30 m a quarter of a pixel down the image is 6 cm
+/// along the deck. The image itself has the edge sharp: rubber is darker
+/// than the road, in sun or in shade. In each column of the mask the
+/// bottom crossing moves to the nearest step up in brightness (downwards)
+/// within `reach` of it, located to sub-pixel by the parabola through the
+/// step and its neighbours; a column without such a step keeps the mask's
+/// crossing. The nearest step rather than the strongest: a vehicle's
+/// shadow on the road ends in a second, often stronger, step just below
+/// the tire.
+///
+/// Limits, measured (`node/README.md`): the step is taken between two
+/// rows, so a faint edge spread over two (rubber in shade on shaded road,
+/// 16 on 22 grey levels, crossed obliquely) can be missed and a farther,
+/// stronger one taken; thresholds on the rise over two rows were worse end
+/// to end. On exact masks of sunlit tire faces the image's edge lies
+/// 0.2–0.7 px lower than the mask's (`tests/contact_truth.rs`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgeSnap {
+    /// Search this share of the mask's height above and below its edge…
+    pub reach: f32,
+    /// …but at least this many pixels.
+    pub min_reach_px: f32,
+    /// The rise in brightness (grey levels, over one row or two) that
+    /// counts as an edge.
+    pub min_step: f32,
+}
+
+impl Default for EdgeSnap {
+    fn default() -> Self {
+        Self {
+            reach: 0.1,
+            min_reach_px: 2.0,
+            min_step: 4.0,
+        }
+    }
+}
+
+/// Grey level of image pixel `(x, y)` (BT.601 weights, as the deck stage's
+/// grey image).
+fn grey(img: &Rgb<'_>, x: usize, y: usize) -> f32 {
+    let p = &img.data[(y * img.width + x) * 3..][..3];
+    0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])
+}
+
+impl EdgeSnap {
+    /// The image's tire–road edge in image column `x` nearest to `edge`
+    /// (edge coordinates), within `reach` pixels; `None` when there is no
+    /// step of `min_step` there.
+    fn snap(&self, img: &Rgb<'_>, x: usize, edge: f32, reach: f32) -> Option<f32> {
+        if x >= img.width || img.height < 3 {
+            return None;
+        }
+        // Step i lies between rows i and i + 1: at edge coordinate i + 1.
+        let step = |i: usize| grey(img, x, i + 1) - grey(img, x, i);
+        let lo = ((edge - reach - 1.0).floor().max(1.0)) as usize;
+        let hi = ((edge + reach - 1.0).ceil().max(0.0) as usize).min(img.height - 3);
+        let mut best: Option<(f32, f32)> = None;
+        for i in lo..=hi {
+            let (a, b, c) = (step(i - 1), step(i), step(i + 1));
+            if b < self.min_step || b < a || b < c {
+                continue;
+            }
+            let k = a - 2.0 * b + c;
+            let o = if k < -1e-6 {
+                (0.5 * (a - c) / k).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
+            let at = (i + 1) as f32 + o;
+            let d = (at - edge).abs();
+            if d <= reach && best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, at));
+            }
+        }
+        best.map(|(_, at)| at)
+    }
+}
+
 /// The contact point of a tire mask for a vehicle travelling along image
 /// direction `travel` (any length, either sense) at the tire; `None` for
 /// an empty or malformed mask or a travel direction that is (nearly)
 /// vertical in the image, where the rule has no answer.
 pub fn contact_point(mask: &Mask, travel: (f32, f32)) -> Option<ContactPoint> {
+    contact_point_on(mask, travel, None)
+}
+
+/// [`contact_point`] with the mask's bottom outline snapped to the image's
+/// edge ([`EdgeSnap`]) when `image` is given (the frame the mask is of).
+pub fn contact_point_on(
+    mask: &Mask,
+    travel: (f32, f32),
+    image: Option<(&Rgb<'_>, &EdgeSnap)>,
+) -> Option<ContactPoint> {
     let (dx, dy) = travel;
     let len = (dx * dx + dy * dy).sqrt();
     if !len.is_finite() || len <= 0.0 || dx.abs() < 0.05 * len {
@@ -81,7 +173,15 @@ pub fn contact_point(mask: &Mask, travel: (f32, f32)) -> Option<ContactPoint> {
     if mask.prob.len() != r.width * r.height {
         return None;
     }
-    let edges: Vec<Option<f32>> = (0..r.width).map(|c| bottom_edge(mask, c)).collect();
+    let mut edges: Vec<Option<f32>> = (0..r.width).map(|c| bottom_edge(mask, c)).collect();
+    if let Some((img, snap)) = image {
+        let reach = (snap.reach * r.height as f32).max(snap.min_reach_px);
+        for (c, e) in edges.iter_mut().enumerate() {
+            if let Some(v) = *e {
+                *e = Some(snap.snap(img, r.x + c, v, reach).unwrap_or(v));
+            }
+        }
+    }
     let columns = edges.iter().filter(|e| e.is_some()).count();
     let score = |c: usize| edges[c].map(|v| nx * ((r.x + c) as f32 + 0.5) + ny * v);
     let best = (0..r.width)
@@ -207,6 +307,126 @@ mod tests {
             }
         }
         assert!(worst > 0.0);
+    }
+
+    /// A grey image (as RGB) of the anti-aliased ellipse at `level` on a
+    /// road at `road`, with a band of `shadow` from the ellipse's lowest
+    /// point down to `shadow_to` rows below it (a vehicle's shadow).
+    #[allow(clippy::too_many_arguments)]
+    fn scene(
+        w: usize,
+        h: usize,
+        e: (f32, f32, f32, f32, f32),
+        level: f32,
+        road: f32,
+        shadow: f32,
+        shadow_to: f32,
+    ) -> Vec<u8> {
+        let whole = Region {
+            x: 0,
+            y: 0,
+            width: w,
+            height: h,
+        };
+        let m = ellipse(e.0, e.1, e.2, e.3, e.4, whole);
+        let bottom = e.1 + e.3;
+        let mut data = Vec::with_capacity(w * h * 3);
+        for (i, p) in m.prob.iter().enumerate() {
+            let y = (i / w) as f32 + 0.5;
+            let ground = if y > bottom - e.3 / 2.0 && y < bottom + shadow_to {
+                shadow
+            } else {
+                road
+            };
+            let g = (p * level + (1.0 - p) * ground).round() as u8;
+            data.extend([g, g, g]);
+        }
+        data
+    }
+
+    /// The ellipse's mask as a coarse model gives it: shifted and soft.
+    fn coarse(e: (f32, f32, f32, f32, f32), shift: (f32, f32), region: Region) -> Mask {
+        let mut m = ellipse(e.0 + shift.0, e.1 + shift.1, e.2 + 1.0, e.3, e.4, region);
+        // Soften: a 5-row vertical box blur of the probabilities.
+        let r = m.region;
+        let src = m.prob.clone();
+        for y in 0..r.height {
+            for x in 0..r.width {
+                let (lo, hi) = (y.saturating_sub(2), (y + 2).min(r.height - 1));
+                let sum: f32 = (lo..=hi).map(|j| src[j * r.width + x]).sum();
+                m.prob[y * r.width + x] = sum / (hi - lo + 1) as f32;
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn snapping_to_the_image_edge_undoes_a_coarse_masks_offset() {
+        let (w, h) = (120, 100);
+        let region = Region {
+            x: 30,
+            y: 10,
+            width: 60,
+            height: 80,
+        };
+        let snap = EdgeSnap::default();
+        for &(e, travel) in &[
+            ((60.3, 48.0, 12.0, 22.0, 0.0), (1.0, 0.0)),
+            ((59.6, 47.4, 10.0, 20.0, 0.2), (1.0, 0.4)),
+            ((60.0, 48.6, 14.0, 24.0, -0.1), (-1.0, 0.25)),
+        ] {
+            // Sunlit (rubber 30 on road 52) and in shade (10 on 26, with
+            // the shadow ending 3 rows below the tire in a stronger step).
+            for &(level, road, shadow, shadow_to) in
+                &[(30.0, 52.0, 52.0, 0.0), (10.0, 52.0, 26.0, 3.0)]
+            {
+                let data = scene(w, h, e, level, road, shadow, shadow_to);
+                let img = Rgb::new(w, h, &data).unwrap();
+                let (dx, dy): (f32, f32) = travel;
+                let l = dx.hypot(dy);
+                let mut n = (-dy / l, dx / l);
+                if n.1 < 0.0 {
+                    n = (-n.0, -n.1);
+                }
+                let want = support(e.0, e.1, e.2, e.3, e.4, n);
+                let across = |p: ContactPoint| (p.u - want.0) * n.0 + (p.v - want.1) * n.1;
+                for shift in [(0.8, -1.2), (-0.5, 1.1)] {
+                    let m = coarse(e, shift, region);
+                    let raw = contact_point(&m, travel).unwrap();
+                    let got = contact_point_on(&m, travel, Some((&img, &snap))).unwrap();
+                    assert!(
+                        across(raw).abs() > 0.5,
+                        "the coarse mask is off: {}",
+                        across(raw)
+                    );
+                    assert!(
+                        across(got).abs() < 0.2,
+                        "{e:?} level {level} on {shadow}, shift {shift:?}: {} px across after snapping ({} before)",
+                        across(got),
+                        across(raw)
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn without_an_edge_in_reach_the_masks_outline_stands() {
+        let (w, h) = (80, 80);
+        let region = Region {
+            x: 10,
+            y: 5,
+            width: 60,
+            height: 70,
+        };
+        let e = (40.0, 38.0, 10.0, 18.0, 0.0);
+        let m = coarse(e, (0.0, 0.0), region);
+        let flat = vec![40u8; w * h * 3];
+        let img = Rgb::new(w, h, &flat).unwrap();
+        let snap = EdgeSnap::default();
+        let raw = contact_point(&m, (1.0, 0.1)).unwrap();
+        let got = contact_point_on(&m, (1.0, 0.1), Some((&img, &snap))).unwrap();
+        assert_eq!(raw, got);
     }
 
     #[test]
