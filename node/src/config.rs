@@ -29,6 +29,7 @@ use crate::detect::yolo::DecodeParams;
 use crate::motion::MotionParams;
 use crate::pipeline::{PipelineParams, SecondPass};
 use crate::tires::contact::EdgeSnap;
+use crate::tires::hub::HubParams;
 use crate::track::deepsort::DeepSortParams;
 
 pub use deckwatch_proto::config::ConfigError;
@@ -144,6 +145,9 @@ pub struct TiresSection {
     /// The rise in brightness (grey levels from one row to the next) that
     /// counts as that edge.
     pub edge_snap_min_step: f32,
+    /// Place each contact point along the road under the tire's hub
+    /// ([`crate::tires::hub`]); off by default.
+    pub hub: bool,
     /// A tire matches its previous track within this share of its width.
     pub tire_gate: f32,
     /// Publish only the tires on the side facing the camera
@@ -166,6 +170,7 @@ impl Default for TiresSection {
             second_pass_margin: d.second_pass.unwrap_or_default().margin,
             edge_snap_reach: d.edge_snap.map_or(0.0, |e| e.reach),
             edge_snap_min_step: d.edge_snap.unwrap_or_default().min_step,
+            hub: d.hub.is_some(),
             tire_gate: d.tire_gate,
             near_side_only: d.near_side_only,
             hidden_sigma_factor: d.hidden_sigma_factor,
@@ -786,6 +791,7 @@ impl NodeConfig {
                 min_step: self.tires.edge_snap_min_step,
                 ..EdgeSnap::default()
             }),
+            hub: self.tires.hub.then(HubParams::default),
             contact_sigma_px: self.tires.contact_sigma_px,
             contact_sigma_cells: self.tires.contact_sigma_cells,
             second_pass: (self.tires.second_pass_min_cell_px > 0.0).then(|| SecondPass {

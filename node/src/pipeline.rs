@@ -42,8 +42,9 @@ use crate::detect::onnx::YoloModel;
 use crate::detect::yolo::{BoxXyxy, DecodeParams, Mask, Region, Rgb};
 use crate::detect::DetectError;
 use crate::motion::{MotionGate, MotionParams};
-use crate::tires::contact::{contact_point_on, EdgeSnap};
+use crate::tires::contact::{contact_point_on, ContactPoint, EdgeSnap};
 use crate::tires::hidden::hidden_behind;
+use crate::tires::hub::{hub_centre, HubParams};
 use crate::tires::side::NearSide;
 use crate::track::appearance::{ColourHistogram, Embedder};
 use crate::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
@@ -78,6 +79,12 @@ pub struct PipelineParams {
     /// Snap each mask's bottom outline to the image's tire–road edge
     /// ([`EdgeSnap`]); `None` takes the mask's outline as it is.
     pub edge_snap: Option<EdgeSnap>,
+    /// Place each contact point along the road under the tire's hub
+    /// ([`crate::tires::hub`]); `None` (the default) keeps the support
+    /// point's own. On: `t09`'s middle pairs from p95 / max 7.2 / 15.3 to
+    /// 6.6 / 10.2 cm, but the `t13` lane change from 15.3 / 15.8 to
+    /// 31.2 / 43.5 cm with a gap in the output (`node/README.md`).
+    pub hub: Option<HubParams>,
     /// A tire matches its track of the previous frame within this share of
     /// its box width.
     pub tire_gate: f32,
@@ -110,6 +117,7 @@ impl Default for PipelineParams {
             contact_sigma_cells: 1.0,
             second_pass: Some(SecondPass::default()),
             edge_snap: Some(EdgeSnap::default()),
+            hub: None,
             tire_gate: 0.6,
             near_side_only: true,
             hidden_sigma_factor: 1.0,
@@ -468,6 +476,13 @@ impl Perception {
                 let road = road_direction(&mapping, at).unwrap_or(travel);
                 let snap = self.params.edge_snap.as_ref().map(|s| (img, s));
                 let cp = mask.as_ref().and_then(|m| contact_point_on(m, road, snap));
+                let cp = match (cp, &mask, &self.params.hub) {
+                    (Some(c), Some(m), Some(hp)) => Some(
+                        under_hub(&mapping, img, m, c, road, hp, d.bbox.x2 - d.bbox.x1)
+                            .unwrap_or(c),
+                    ),
+                    _ => cp,
+                };
                 t.contact += ms(t0);
                 if let Some(cp) = cp {
                     found.push((d.score, cp, d.bbox));
@@ -719,6 +734,29 @@ fn travel_direction(mapping: &DeckMapping, velocity: (f32, f32), centre: (f32, f
         }
     }
     (1.0, 0.0)
+}
+
+/// Contact point `c` moved along its support line to under the tire's hub
+/// ([`crate::tires::hub`]): where the image of the vertical through the
+/// hub's centre meets the line. `None` without a hub, a mapping, or when
+/// the move would be more than a quarter of the tire's width.
+fn under_hub(
+    mapping: &DeckMapping,
+    img: &Rgb<'_>,
+    mask: &Mask,
+    c: ContactPoint,
+    road: (f32, f32),
+    params: &HubParams,
+    width: f32,
+) -> Option<ContactPoint> {
+    let hub = hub_centre(mask, img, params)?;
+    let (u, v) = c.opencv();
+    let g = mapping.map(f64::from(u), f64::from(v), [[0.0; 2]; 2])?;
+    let foot = mapping.project(g.x, g.y)?;
+    let top = mapping.project_above(g.x, g.y, 1.0)?;
+    let vertical = ((top.0 - foot.0) as f32, (top.1 - foot.1) as f32);
+    let moved = c.on_line_through(road, hub, vertical)?;
+    ((moved.u - c.u).hypot(moved.v - c.v) <= 0.25 * width).then_some(moved)
 }
 
 /// The image of the deck's X axis at pixel `at`: the road's direction

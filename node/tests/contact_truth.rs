@@ -14,6 +14,7 @@ use std::collections::BTreeMap;
 use deckwatch_node::detect::yolo::Rgb;
 use deckwatch_node::detect::yolo::{Mask, Region};
 use deckwatch_node::tires::contact::{contact_point_on, EdgeSnap};
+use deckwatch_node::tires::hub::{hub_centre, HubParams};
 use deckwatch_sim::math::v3;
 use deckwatch_sim::mesh::decode_id;
 use deckwatch_sim::record::{pixel_truth, render_frame};
@@ -82,9 +83,11 @@ fn distance(mask: &Mask, u: f64, v: f64) -> f64 {
 /// 1 cm towards the camera).
 ///
 /// With the outline snapped to the rendered image's edge ([`EdgeSnap`],
-/// which the pipeline does to the model's coarse masks) an exact mask gets
-/// somewhat worse, and this holds it there: p95 ≤ 3.5 px within 10 m and
-/// ≤ 2.5 px beyond, bias within 1.2 and 0.8 px. On camera 4 (the N
+/// which the pipeline does to the model's coarse masks), and with the
+/// point then moved along its support line to under the hub
+/// ([`hub_centre`], the pipeline's option), an exact mask gets somewhat
+/// worse, and this holds it there: p95 ≤ 3.5 px within 10 m and ≤ 2.5 px
+/// beyond, bias within 1.2 and 0.8 px. On camera 4 (the N
 /// shoulder, tire faces in sun) the image's edge lies +0.2–0.5 px right
 /// and +0.2–0.7 px down from the id buffer's at 10–70 m, 4–13 cm towards
 /// the camera; on camera 6 (faces in shade) within 0.2 px.
@@ -126,10 +129,31 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
                 let (a, b) = (px(c + v3(-0.5, 0.0, 0.0)), px(c + v3(0.5, 0.0, 0.0)));
                 let road = ((b.0 - a.0) as f32, (b.1 - a.1) as f32);
                 let rgb = Rgb::new(img.width, img.height, &img.rgb).unwrap();
-                for (way, image) in [("mask", None), ("snapped", Some((&rgb, &snap)))] {
-                    let Some(cp) = contact_point_on(mask, road, image) else {
+                let vertical = {
+                    let (a, b) = (px(c), px(c + v3(0.0, 0.0, 1.0)));
+                    ((b.0 - a.0) as f32, (b.1 - a.1) as f32)
+                };
+                for (way, image) in [
+                    ("mask", None),
+                    ("snapped", Some((&rgb, &snap))),
+                    ("hub", Some((&rgb, &snap))),
+                ] {
+                    let Some(mut cp) = contact_point_on(mask, road, image) else {
                         continue;
                     };
+                    if way == "hub" {
+                        let Some(h) = hub_centre(mask, &rgb, &HubParams::default()) else {
+                            continue;
+                        };
+                        if k % 7 == 0 {
+                            let t = px(c + v3(0.0, 0.0, 0.52));
+                            eprintln!("DBG cam{cam} k {k} hub ({:.2},{:.2}) true ({:.2},{:.2}) depth {:.1}", h.0 - 0.5, h.1 - 0.5, t.0, t.1, p.depth_m);
+                        }
+                        let Some(moved) = cp.on_line_through(road, h, vertical) else {
+                            continue;
+                        };
+                        cp = moved;
+                    }
                     let (gu, gv) = cp.opencv();
                     let (du, dv) = (f64::from(gu) - u, f64::from(gv) - v);
                     // Pixel error to the deck through the local Jacobian.

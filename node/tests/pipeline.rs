@@ -67,8 +67,10 @@ impl CameraRun {
             let signed = self.signed.get(bin).cloned().unwrap_or_default();
             let mean =
                 |i: usize| signed.iter().map(|s| s[i]).sum::<f64>() / signed.len().max(1) as f64;
+            // Along the deck (X, the road) and across it (Y), apart.
+            let abs95 = |i: usize| percentile(signed.iter().map(|s| s[i].abs()).collect(), 0.95);
             eprintln!(
-                "  {:>2}–{:<2} m: {h}/{n} in the 90 % ellipse ({:.1} %); pixel error p50 {:.2} p95 {:.2} px, mean ({:+.2}, {:+.2}) px; world error p50 {:.3} p95 {:.3} m, mean ({:+.3}, {:+.3}) m",
+                "  {:>2}–{:<2} m: {h}/{n} in the 90 % ellipse ({:.1} %); pixel error p50 {:.2} p95 {:.2} px, mean ({:+.2}, {:+.2}) px; world error p50 {:.3} p95 {:.3} m (|x| p95 {:.3}, |y| p95 {:.3}), mean ({:+.3}, {:+.3}) m",
                 bin * 10,
                 bin * 10 + 10,
                 100.0 * *h as f64 / (*n).max(1) as f64,
@@ -78,6 +80,8 @@ impl CameraRun {
                 mean(1),
                 percentile(world.clone(), 0.5),
                 percentile(world, 0.95),
+                abs95(2),
+                abs95(3),
                 mean(2),
                 mean(3),
             );

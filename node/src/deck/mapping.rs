@@ -172,6 +172,22 @@ impl DeckMapping {
         Some(distorted(&self.intrinsics, &self.distortion, p))
     }
 
+    /// The (distorted) pixel of the point `height` metres above deck point
+    /// `(x, y)` (on the camera's side of the deck), when there is a pose
+    /// and the point is in front of the camera: with
+    /// [`DeckMapping::project`], the image of the vertical there.
+    pub fn project_above(&self, x: f64, y: f64, height: f64) -> Option<(f64, f64)> {
+        let f = self.fit.as_ref()?;
+        let up = self.camera_centre()?[2].signum();
+        let pc = f.rotation * nalgebra::Vector3::new(x, y, up * height) + f.translation;
+        if pc.z <= 1e-9 {
+            return None;
+        }
+        let k = &self.intrinsics;
+        let p = [k.fx * pc.x / pc.z + k.cx, k.fy * pc.y / pc.z + k.cy];
+        Some(distorted(&self.intrinsics, &self.distortion, p))
+    }
+
     /// The camera's centre in deck coordinates (m), from the pose.
     pub fn camera_centre(&self) -> Option<[f64; 3]> {
         let f = self.fit.as_ref()?;

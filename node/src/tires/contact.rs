@@ -24,6 +24,7 @@
 //! masks'; [`ContactPoint::opencv`] gives the OpenCV convention.
 
 use crate::detect::yolo::{Mask, Rgb};
+use crate::tires::hub::grey;
 
 /// A tire's contact point in the image.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,6 +41,43 @@ impl ContactPoint {
     pub fn opencv(&self) -> (f32, f32) {
         (self.u - 0.5, self.v - 0.5)
     }
+
+    /// The point of this one's support line (across `travel`, as
+    /// [`contact_point`] found it) where the line through `through` along
+    /// `direction` meets it (edge coordinates); `None` when the two are
+    /// within about 10° of parallel.
+    pub fn on_line_through(
+        &self,
+        travel: (f32, f32),
+        through: (f32, f32),
+        direction: (f32, f32),
+    ) -> Option<ContactPoint> {
+        let (nx, ny) = down_normal(travel)?;
+        let dl = direction.0.hypot(direction.1);
+        let across = nx * direction.0 + ny * direction.1;
+        if !dl.is_finite() || across.abs() < 0.17 * dl {
+            return None;
+        }
+        let s = nx * self.u + ny * self.v;
+        let t = (s - (nx * through.0 + ny * through.1)) / across;
+        Some(ContactPoint {
+            u: through.0 + t * direction.0,
+            v: through.1 + t * direction.1,
+            columns: self.columns,
+        })
+    }
+}
+
+/// The unit normal of image direction `travel` that points down the
+/// image; `None` for a travel direction that is (nearly) vertical.
+fn down_normal(travel: (f32, f32)) -> Option<(f32, f32)> {
+    let (dx, dy) = travel;
+    let len = (dx * dx + dy * dy).sqrt();
+    if !len.is_finite() || len <= 0.0 || dx.abs() < 0.05 * len {
+        return None;
+    }
+    let (nx, ny) = (-dy / len, dx / len);
+    Some(if ny < 0.0 { (-nx, -ny) } else { (nx, ny) })
 }
 
 /// How far below the support line the outline still counts as its flat
@@ -103,13 +141,6 @@ impl Default for EdgeSnap {
     }
 }
 
-/// Grey level of image pixel `(x, y)` (BT.601 weights, as the deck stage's
-/// grey image).
-fn grey(img: &Rgb<'_>, x: usize, y: usize) -> f32 {
-    let p = &img.data[(y * img.width + x) * 3..][..3];
-    0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])
-}
-
 impl EdgeSnap {
     /// The image's tire–road edge in image column `x` nearest to `edge`
     /// (edge coordinates), within `reach` pixels; `None` when there is no
@@ -159,16 +190,7 @@ pub fn contact_point_on(
     travel: (f32, f32),
     image: Option<(&Rgb<'_>, &EdgeSnap)>,
 ) -> Option<ContactPoint> {
-    let (dx, dy) = travel;
-    let len = (dx * dx + dy * dy).sqrt();
-    if !len.is_finite() || len <= 0.0 || dx.abs() < 0.05 * len {
-        return None;
-    }
-    // The normal that points down the image.
-    let (mut nx, mut ny) = (-dy / len, dx / len);
-    if ny < 0.0 {
-        (nx, ny) = (-nx, -ny);
-    }
+    let (nx, ny) = down_normal(travel)?;
     let r = &mask.region;
     if mask.prob.len() != r.width * r.height {
         return None;
@@ -444,6 +466,28 @@ mod tests {
         // Travel down to the right: the support point moves left.
         assert!(tilted.u < flat.u - 2.0, "{tilted:?}");
         assert_eq!(tilted.opencv(), (tilted.u - 0.5, tilted.v - 0.5));
+    }
+
+    #[test]
+    fn a_point_moves_along_its_support_line_to_meet_a_line() {
+        let cp = ContactPoint {
+            u: 10.0,
+            v: 20.0,
+            columns: 5,
+        };
+        // Travel along (1, 0.5): the support line through (10, 20) has that
+        // direction; the vertical through (14, 0) meets it at (14, 22).
+        let got = cp
+            .on_line_through((1.0, 0.5), (14.0, 0.0), (0.0, 1.0))
+            .unwrap();
+        assert!(
+            (got.u - 14.0).abs() < 1e-4 && (got.v - 22.0).abs() < 1e-4,
+            "{got:?}"
+        );
+        // A line along the support line itself meets it nowhere.
+        assert!(cp
+            .on_line_through((1.0, 0.5), (14.0, 0.0), (2.0, 1.0))
+            .is_none());
     }
 
     #[test]

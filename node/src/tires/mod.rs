@@ -2,6 +2,8 @@
 //!
 //! - [`contact`]: the contact point of a tire mask with the road (the
 //!   support point of the mask across the travel direction, sub-pixel).
+//! - [`hub`]: the bright hub at the middle of a tire's outer face, whose
+//!   centre places the contact point along the road.
 //! - [`side`]: which of a vehicle's tires face the camera (the far side's
 //!   are left out).
 //! - [`hidden`]: tires partly hidden behind another of the same vehicle
@@ -10,4 +12,5 @@
 
 pub mod contact;
 pub mod hidden;
+pub mod hub;
 pub mod side;
