@@ -394,19 +394,16 @@ fn assert_bars(o: &Outcome, vehicles: usize) {
     assert!(s.max_m <= 0.10 && s.p95_m <= 0.05, "errors\n{t}");
 }
 
-// The rest are not met yet: the perception's contact points are not good
-// enough (see node/README.md and aggregator/README.md), so they run on
-// demand.
-
+/// Met since the nodes snap each tire mask to the image's edge (p50 2.4,
+/// p95 3.4, max 3.5 cm): about a minute on two cores.
 #[test]
-#[ignore = "the end-to-end accuracy bars are not met yet; run with --ignored"]
 fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
     // The pair at X = 26 m sees whole trucks on X 26–70 m; coverage of the
     // whole run (a third of it) would fail whatever the merge did.
     assert_bars(&run_chain("t07", &[4, 6], Some((26.0, 70.0))), 1);
 }
 
-/// Met (p50 3.1, p95 4.3, max 4.7 cm), so it runs with the others: about
+/// Met (p50 2.2, p95 3.0, max 3.2 cm), so it runs with the others: about
 /// 3 minutes on two cores.
 #[test]
 fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
@@ -414,8 +411,12 @@ fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
     assert_bars(&run_chain("t07", &all, Some((0.0, 122.0))), 1);
 }
 
+// The rest are not met yet: the perception's contact points are not good
+// enough (see node/README.md and aggregator/README.md), so they run on
+// demand.
+
 /// The two pairs at X = 42 and 58 m look east over about X 45–90 m; the
-/// trucks pass each other there.
+/// trucks pass each other there (p50 1.7, p95 7.2, max 15.3 cm).
 #[test]
 #[ignore = "minutes, and the end-to-end accuracy bars are not met yet; run with --ignored"]
 fn t09_on_the_middle_pairs_meets_the_end_to_end_bars() {
