@@ -12,10 +12,13 @@
 //! through the axle meets the support line.
 //!
 //! The hub is told from the rubber by brightness alone: the mask's pixels
-//! well inside its outline (the model's outline is soft) split at the
+//! a little inside its outline (the model's outline is soft) split at the
 //! midpoint between the rubber's grey (their 25th percentile) and the
 //! hub's (their 95th); a tire without that contrast, or whose bright part
-//! is not a compact blob, has no hub here.
+//! is not a compact blob, has no hub here. Only a little: a camera looking
+//! along the bridge sees the outer face foreshortened, the hub close to
+//! its rim on one side, and an inset of 10 % of the tire's height cut the
+//! hub there and pulled the centroid up to 2 px off on exact masks.
 
 use crate::detect::yolo::{Mask, Rgb};
 
@@ -23,8 +26,8 @@ use crate::detect::yolo::{Mask, Rgb};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HubParams {
     /// Only mask pixels at least this share of the tire's height (the
-    /// rows its mask covers) inside its outline count (at least one
-    /// pixel).
+    /// rows its mask covers) inside its outline count, rounded to whole
+    /// pixels (none for a tire under 10 px).
     pub inset: f32,
     /// The hub is at least this many grey levels brighter than the rubber.
     pub min_contrast: f32,
