@@ -109,6 +109,7 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
             let t = rig.frame_time(k);
             let pose = rig.pose_at(t);
             let masks = tire_masks(&img);
+            let rgb = Rgb::new(img.width, img.height, &img.rgb).unwrap();
             for p in pixel_truth(&rig, k, t, &motions, &img) {
                 // The node keeps the tires facing the camera only.
                 if !p.visible || p.side != rig.mount.side {
@@ -128,7 +129,6 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
                 let px = |q| rig.pixel(&pose, q).0.unwrap();
                 let (a, b) = (px(c + v3(-0.5, 0.0, 0.0)), px(c + v3(0.5, 0.0, 0.0)));
                 let road = ((b.0 - a.0) as f32, (b.1 - a.1) as f32);
-                let rgb = Rgb::new(img.width, img.height, &img.rgb).unwrap();
                 let vertical = {
                     let (a, b) = (px(c), px(c + v3(0.0, 0.0, 1.0)));
                     ((b.0 - a.0) as f32, (b.1 - a.1) as f32)

@@ -209,6 +209,13 @@ impl<'a> Rgb<'a> {
             data,
         })
     }
+
+    /// Grey level of pixel `(x, y)`, with the BT.601 weights of
+    /// [`crate::deck::pyramid::rgb_to_gray`] (unrounded).
+    pub fn grey(&self, x: usize, y: usize) -> f32 {
+        let p = &self.data[(y * self.width + x) * 3..][..3];
+        0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])
+    }
 }
 
 /// A rectangle of whole pixels: columns `x .. x + width`, rows `y .. y + height`.

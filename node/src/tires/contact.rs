@@ -24,7 +24,6 @@
 //! masks'; [`ContactPoint::opencv`] gives the OpenCV convention.
 
 use crate::detect::yolo::{Mask, Rgb};
-use crate::tires::hub::grey;
 
 /// A tire's contact point in the image.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,8 +125,8 @@ pub struct EdgeSnap {
     pub reach: f32,
     /// …but at least this many pixels.
     pub min_reach_px: f32,
-    /// The rise in brightness (grey levels, over one row or two) that
-    /// counts as an edge.
+    /// The rise in brightness (grey levels, from one row to the next)
+    /// that counts as an edge.
     pub min_step: f32,
 }
 
@@ -150,7 +149,7 @@ impl EdgeSnap {
             return None;
         }
         // Step i lies between rows i and i + 1: at edge coordinate i + 1.
-        let step = |i: usize| grey(img, x, i + 1) - grey(img, x, i);
+        let step = |i: usize| img.grey(x, i + 1) - img.grey(x, i);
         let lo = ((edge - reach - 1.0).floor().max(1.0)) as usize;
         let hi = ((edge + reach - 1.0).ceil().max(0.0) as usize).min(img.height - 3);
         let mut best: Option<(f32, f32)> = None;

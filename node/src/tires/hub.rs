@@ -55,12 +55,6 @@ impl Default for HubParams {
     }
 }
 
-/// Grey level of image pixel `(x, y)` (BT.601 weights).
-pub(crate) fn grey(img: &Rgb<'_>, x: usize, y: usize) -> f32 {
-    let p = &img.data[(y * img.width + x) * 3..][..3];
-    0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])
-}
-
 /// The centroid of the tire's hub (edge coordinates: pixel `i` covers
 /// `[i, i + 1)`), from its mask and the frame; `None` when no hub is found.
 pub fn hub_centre(mask: &Mask, img: &Rgb<'_>, p: &HubParams) -> Option<(f32, f32)> {
@@ -98,7 +92,7 @@ pub fn hub_centre(mask: &Mask, img: &Rgb<'_>, p: &HubParams) -> Option<(f32, f32
                         && inside(c, row + e)))
             {
                 let (x, y) = (r.x + c as usize, r.y + row as usize);
-                pixels.push((x, y, grey(img, x, y)));
+                pixels.push((x, y, img.grey(x, y)));
             }
         }
     }
