@@ -79,6 +79,10 @@ fn down_normal(travel: (f32, f32)) -> Option<(f32, f32)> {
     Some(if ny < 0.0 { (-nx, -ny) } else { (nx, ny) })
 }
 
+/// With at least this many columns snapped to the image's edge, the
+/// columns without an edge are left out ([`contact_point_on`]).
+const MIN_SNAPPED_COLUMNS: usize = 3;
+
 /// How far below the support line the outline still counts as its flat
 /// bottom, pixels (along the normal).
 const FLAT: f32 = 0.5;
@@ -108,17 +112,24 @@ fn bottom_edge(mask: &Mask, col: usize) -> Option<f32> {
 /// than the road, in sun or in shade. In each column of the mask the
 /// bottom crossing moves to the nearest step up in brightness (downwards)
 /// within `reach` of it, located to sub-pixel by the parabola through the
-/// step and its neighbours; a column without such a step keeps the mask's
-/// crossing. The nearest step rather than the strongest: a vehicle's
-/// shadow on the road ends in a second, often stronger, step just below
-/// the tire.
+/// step and its neighbours. The nearest step rather than the strongest: a
+/// vehicle's shadow on the road ends in a second, often stronger, step
+/// just below the tire. Columns without such a step are left out of the
+/// support point, unless fewer than [`MIN_SNAPPED_COLUMNS`] have one (then
+/// the mask's outline stands as it is): where the face is in shade on a
+/// shaded road the edge is faint, and there the model's outline reaches
+/// 0.5–1.2 px below the tire beside the contact (`t09` camera 7), which
+/// put the support point 0.3 px off along the road and 0.2 px down.
 ///
 /// Limits, measured (`node/README.md`): the step is taken between two
 /// rows, so a faint edge spread over two (rubber in shade on shaded road,
 /// 16 on 22 grey levels, crossed obliquely) can be missed and a farther,
 /// stronger one taken; thresholds on the rise over two rows were worse end
 /// to end. On exact masks of sunlit tire faces the image's edge lies
-/// 0.2–0.7 px lower than the mask's (`tests/contact_truth.rs`).
+/// 0.2–0.7 px lower than the mask's (`tests/contact_truth.rs`): beside the
+/// contact, on the side away from the sun, the tire's own shadow on the
+/// road is as dark as the rubber, so the step found there is the shadow's
+/// edge, 0.8 px (median) below the tire's, 2–4 columns from the contact.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EdgeSnap {
     /// Search this share of the mask's height above and below its edge…
@@ -195,15 +206,20 @@ pub fn contact_point_on(
         return None;
     }
     let mut edges: Vec<Option<f32>> = (0..r.width).map(|c| bottom_edge(mask, c)).collect();
+    let columns = edges.iter().filter(|e| e.is_some()).count();
     if let Some((img, snap)) = image {
         let reach = (snap.reach * r.height as f32).max(snap.min_reach_px);
-        for (c, e) in edges.iter_mut().enumerate() {
-            if let Some(v) = *e {
-                *e = Some(snap.snap(img, r.x + c, v, reach).unwrap_or(v));
-            }
+        let snapped: Vec<Option<f32>> = edges
+            .iter()
+            .enumerate()
+            .map(|(c, e)| e.and_then(|v| snap.snap(img, r.x + c, v, reach)))
+            .collect();
+        // The columns where the image shows no edge are left out (see
+        // `EdgeSnap`), unless too few show one.
+        if snapped.iter().flatten().count() >= MIN_SNAPPED_COLUMNS {
+            edges = snapped;
         }
     }
-    let columns = edges.iter().filter(|e| e.is_some()).count();
     let score = |c: usize| edges[c].map(|v| nx * ((r.x + c) as f32 + 0.5) + ny * v);
     let best = (0..r.width)
         .filter_map(|c| score(c).map(|s| (c, s)))
@@ -429,6 +445,50 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn columns_without_an_edge_are_left_out_where_enough_have_one() {
+        // A sunlit tire on the road, but right of x = 63 the road is as
+        // dark as the rubber (no edge), and there the mask reaches 2 rows
+        // below the tire.
+        let (w, h) = (120, 100);
+        let e = (60.3, 48.0, 12.0, 22.0, 0.0);
+        let mut data = scene(w, h, e, 30.0, 52.0, 52.0, 0.0);
+        for (i, px) in data.chunks_mut(3).enumerate() {
+            if (i % w) >= 63 && (i / w) as f32 > e.1 {
+                px.fill(30);
+            }
+        }
+        let img = Rgb::new(w, h, &data).unwrap();
+        let region = Region {
+            x: 30,
+            y: 10,
+            width: 60,
+            height: 80,
+        };
+        let mut m = ellipse(e.0, e.1, e.2, e.3, e.4, region);
+        for c in 63 - region.x..region.width {
+            if let Some(last) = (0..region.height)
+                .rev()
+                .find(|&r| m.prob[r * region.width + c] >= 0.5)
+            {
+                for r in last + 1..(last + 3).min(region.height) {
+                    m.prob[r * region.width + c] = 1.0;
+                }
+            }
+        }
+        let want = (e.0, e.1 + e.3);
+        let raw = contact_point(&m, (1.0, 0.0)).unwrap();
+        assert!(
+            raw.u > want.0 + 1.0,
+            "the protrusion moves the mask's point: {raw:?}"
+        );
+        let got = contact_point_on(&m, (1.0, 0.0), Some((&img, &EdgeSnap::default()))).unwrap();
+        assert!(
+            (got.u - want.0).abs() < 0.3 && (got.v - want.1).abs() < 0.2,
+            "{got:?}, want {want:?}"
+        );
     }
 
     #[test]
