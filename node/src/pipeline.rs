@@ -450,6 +450,9 @@ impl Perception {
             let cell_px = self.tires.layout().cell_px(&lb);
             let mut found = Vec::new();
             for d in &tire_dets {
+                if cut_by_the_frame(&d.bbox, dims) {
+                    continue;
+                }
                 // A coarse tire's first mask is decoded only when the
                 // second look does not find it again.
                 let mut mask = None;
@@ -795,4 +798,20 @@ fn mapping_info(m: &DeckMapping) -> MappingInfo {
         rms_px: m.rms_px(),
         held_frames: m.held_frames,
     }
+}
+
+/// A tire box this close to the frame's left, right or bottom edge (px)
+/// is taken for cut by it.
+const FRAME_CUT_PX: f32 = 2.0;
+
+/// Whether a tire's box reaches the left, right or bottom edge of the
+/// frame: the frame cuts the tire there, and the mask's outline along the
+/// cut is the frame's, not the tire's. Such tires get no contact point: on
+/// `t09`, the tires of trucks entering a camera's view under it had their
+/// contact points on the frame's bottom row, 20–55 cm off along the deck
+/// at 2–4 σ, where the other points are within 0.5 σ.
+fn cut_by_the_frame(b: &BoxXyxy, (width, height): (usize, usize)) -> bool {
+    b.x1 <= FRAME_CUT_PX
+        || b.x2 >= width as f32 - FRAME_CUT_PX
+        || b.y2 >= height as f32 - FRAME_CUT_PX
 }
