@@ -145,10 +145,6 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
                         let Some(h) = hub_centre(mask, &rgb, &HubParams::default()) else {
                             continue;
                         };
-                        if k % 7 == 0 {
-                            let t = px(c + v3(0.0, 0.0, 0.52));
-                            eprintln!("DBG cam{cam} k {k} hub ({:.2},{:.2}) true ({:.2},{:.2}) depth {:.1}", h.0 - 0.5, h.1 - 0.5, t.0, t.1, p.depth_m);
-                        }
                         let Some(moved) = cp.on_line_through(road, h, vertical) else {
                             continue;
                         };

@@ -48,10 +48,10 @@ impl CameraRun {
             .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
     }
 
-    fn report(&self, cam: u32) {
+    fn report(&self, scenario: &str, cam: u32) {
         let (h, n) = self.honest_total();
         eprintln!(
-            "t07 cam{cam:02}: tracks (first frame, last, frames) {:?}; {}/{} visible tires found; contact pixel error p50 {:.2} p95 {:.2} px; world error within 30 m p95 {:.3} max {:.3} m; {h}/{n} in the 90 % ellipse",
+            "{scenario} cam{cam:02}: tracks (first frame, last, frames) {:?}; {}/{} visible tires found; contact pixel error p50 {:.2} p95 {:.2} px; world error within 30 m p95 {:.3} max {:.3} m; {h}/{n} in the 90 % ellipse",
             self.tracks,
             self.found,
             self.visible,
@@ -89,10 +89,10 @@ impl CameraRun {
     }
 }
 
-fn run_camera(cam: u32) -> CameraRun {
+fn run_camera(scenario: &str, cam: u32) -> CameraRun {
     let vehicles = vehicle_model();
     let tires = tire_model();
-    let mut stream = DecodedStream::new("t07", cam, DEFAULT_SWAY_DEG);
+    let mut stream = DecodedStream::new(scenario, cam, DEFAULT_SWAY_DEG);
     let rig = stream.rig.clone();
     let motions = stream.motions.clone();
     let fx = rig.camera_config().intrinsics.fx;
@@ -184,8 +184,8 @@ fn run_camera(cam: u32) -> CameraRun {
 #[test]
 fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
     let cam = 4;
-    let run = run_camera(cam);
-    run.report(cam);
+    let run = run_camera("t07", cam);
+    run.report("t07", cam);
     let med = |f: fn(&deckwatch_proto::message::StageTimings) -> f64| {
         percentile(run.timings.iter().map(f).collect(), 0.5)
     };
@@ -216,8 +216,8 @@ fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
 fn t07_cameras_4_and_6_contact_points_meet_the_bars() {
     let mut failures = Vec::new();
     for cam in [4, 6] {
-        let run = run_camera(cam);
-        run.report(cam);
+        let run = run_camera("t07", cam);
+        run.report("t07", cam);
         let px95 = percentile(run.pixel_err.clone(), 0.95);
         let w95 = percentile(run.world_err_30.clone(), 0.95);
         let wmax = percentile(run.world_err_30.clone(), 1.0);
@@ -233,6 +233,41 @@ fn t07_cameras_4_and_6_contact_points_meet_the_bars() {
             if *n >= 20 && (*h as f64) < 0.9 * *n as f64 {
                 failures.push(format!(
                     "cam{cam:02}: {}–{} m only {h}/{n} in the 90 % ellipse",
+                    bin * 10,
+                    bin * 10 + 10
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("; "));
+}
+
+/// The same report on any cameras of any presets:
+/// `DECKWATCH_PIPELINE_CAMERAS="t09:5,t09:7"` (scenario:camera, comma
+/// separated; the default), and on each the bars every camera must meet:
+/// tires found, and at every range (10 m bins with at least 20 points) at
+/// least 90 % of the points inside their covariance's 90 % ellipse.
+#[test]
+#[ignore = "a report on chosen cameras, a minute each: run with --ignored"]
+fn chosen_cameras_contact_points_are_honest() {
+    let list = std::env::var("DECKWATCH_PIPELINE_CAMERAS").unwrap_or("t09:5,t09:7".into());
+    let mut failures = Vec::new();
+    for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (scenario, cam) = item
+            .split_once(':')
+            .and_then(|(s, c)| Some((s, c.parse::<u32>().ok()?)))
+            .unwrap_or_else(|| {
+                panic!("DECKWATCH_PIPELINE_CAMERAS item {item:?}: want scenario:camera")
+            });
+        let run = run_camera(scenario, cam);
+        run.report(scenario, cam);
+        if run.found == 0 {
+            failures.push(format!("{item}: no tire found"));
+        }
+        for (bin, (h, n)) in &run.honest {
+            if *n >= 20 && (*h as f64) < 0.9 * *n as f64 {
+                failures.push(format!(
+                    "{item}: {}–{} m only {h}/{n} in the 90 % ellipse",
                     bin * 10,
                     bin * 10 + 10
                 ));
