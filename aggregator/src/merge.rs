@@ -9,7 +9,12 @@
 //!   the vehicle's nearest predicted tire of the same side, within
 //!   `gate_m`), or starts a new vehicle. A binding is kept for the track's
 //!   life, so two trucks passing each other cannot swap through the
-//!   association: a camera track would have to swap first. Two vehicles
+//!   association: a camera track would have to swap first. Only a tire
+//!   more than `REBIND_GATES` gates from its track's vehicle and within
+//!   the gate of another goes to that one, and a track all of whose tires
+//!   do is bound to it (a node's track of a truck can show another truck's
+//!   tires, seen under its body, while its own are still cut by the
+//!   frame). Two vehicles
 //!   that turn out to be one — moving alike, their tires where each
 //!   other's are — become one (a camera lost its track and started
 //!   another, a track first seen far off, the two shoulders' views of one
@@ -1196,6 +1201,11 @@ pub const INSIDE: &str = "inside another vehicle";
 /// A vehicle's body, for [`Vehicle::covers`]: its slots seen at least
 /// this often, grown by [`BODY_MARGIN_M`] along and across.
 const BODY_MIN_HITS: usize = 10;
+
+/// A bound camera track whose tires are this many `gate_m` from its
+/// vehicle, and within `gate_m` of another, is bound to the other
+/// ([`Merger::push`]).
+const REBIND_GATES: f64 = 2.0;
 const BODY_MARGIN_M: f64 = 0.5;
 
 /// The merge. See the module docs.
@@ -1284,22 +1294,58 @@ impl Merger {
                             id
                         }
                     };
-                    self.bindings.insert(key, id);
+                    self.bindings.insert(key.clone(), id);
                     id
                 }
             };
-            let Some(veh) = self.vehicles.iter_mut().find(|x| x.id == id) else {
-                continue;
-            };
-            *veh.classes.entry(v.class.clone()).or_default() += 1;
-            if !veh.cameras.contains(&msg.camera) {
-                veh.cameras.insert(msg.camera.clone());
+            // A node can give a track another vehicle's tires for a few
+            // frames (seen under it while its own are still cut by the
+            // frame): a tire far from the track's vehicle and on another
+            // one goes to that one, and a track all of whose tires do
+            // follows them.
+            let targets: Vec<u64> = observed
+                .iter()
+                .map(|(_, side, p)| self.stray_target(id, *side, p).unwrap_or(id))
+                .collect();
+            if let Some(&other) = targets.first() {
+                if other != id && targets.iter().all(|&t| t == other) {
+                    self.bindings.insert(key, other);
+                }
             }
-            for (tire, side, p) in observed {
+            let mut touched = BTreeSet::new();
+            for ((tire, side, p), target) in observed.into_iter().zip(targets) {
+                let Some(veh) = self.vehicles.iter_mut().find(|x| x.id == target) else {
+                    continue;
+                };
+                if touched.insert(target) {
+                    *veh.classes.entry(v.class.clone()).or_default() += 1;
+                    veh.cameras.insert(msg.camera.clone());
+                }
                 veh.observe((msg.camera.clone(), v.track, tire), side, p, &self.params);
             }
-            self.merge_across(id, msg.gps_ns);
+            for target in touched {
+                self.merge_across(target, msg.gps_ns);
+            }
         }
+    }
+
+    /// The vehicle a tire of a track bound to `id` belongs to instead:
+    /// one within `gate_m` of it while `id`'s nearest tire is more than
+    /// [`REBIND_GATES`] `gate_m` away; `None` when it is `id`'s.
+    fn stray_target(&self, id: u64, side: Side, p: &TirePoint) -> Option<u64> {
+        let gate = self.params.gate_m;
+        let one = [(side, *p)];
+        let own = self.vehicles.iter().find(|x| x.id == id)?;
+        if own.distance(&one).is_some_and(|d| d <= REBIND_GATES * gate) {
+            return None;
+        }
+        self.vehicles
+            .iter()
+            .filter(|x| x.id != id)
+            .filter_map(|x| Some((x.id, x.distance(&one)?)))
+            .filter(|(_, d)| *d <= gate)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(other, _)| other)
     }
 
     /// A camera track seen first from far away can start a vehicle of its
@@ -1679,6 +1725,67 @@ mod tests {
                 (55.0, -16.0, 1.8)
             };
             assert!((p.velocity[0] - v).abs() < 0.2, "{:?}", p.velocity);
+            for r in &p.records {
+                let truth = tires(x0, v, y, r.time_ns);
+                let (_, _, x, yy) = truth
+                    .iter()
+                    .find(|(a, s, _, _)| *a == r.axle && *s == r.side)
+                    .copied()
+                    .expect("axle");
+                assert!((x - r.x).hypot(yy - r.y) < 0.03, "{r:?} vs {x},{yy}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_track_that_first_shows_another_trucks_tires_follows_its_own() {
+        // Trucks passing as above; the S side of the eastbound one is seen
+        // only by a camera whose track 9 shows the westbound truck's S
+        // tires for six frames (seen under the eastbound truck, whose own
+        // are still cut by the frame), then the eastbound's own.
+        let mut mg = Merger::new(MergeParams::default());
+        let (east, west) = ((5.0, 16.0, -1.8), (55.0, -16.0, 1.8));
+        for k in 0..90 {
+            let t = k * FRAME;
+            let trucks = [(1, east.0, east.1, east.2), (2, west.0, west.1, west.2)];
+            mg.push(&message("n", Side::N, (0.0, 60.0), t, &trucks, 0.01));
+            mg.push(&message(
+                "s",
+                Side::S,
+                (0.0, 60.0),
+                t + 7 * MS,
+                &[(5, west.0, west.1, west.2)],
+                0.01,
+            ));
+            if k >= 40 {
+                let (x0, v, y) = if k < 46 { west } else { east };
+                mg.push(&message(
+                    "s2",
+                    Side::S,
+                    (0.0, 60.0),
+                    t + 13 * MS,
+                    &[(9, x0, v, y)],
+                    0.01,
+                ));
+            }
+        }
+        let passages = mg.finish();
+        assert_eq!(passages.len(), 2);
+        for p in &passages {
+            let (x0, v, y) = if p.velocity[0] > 0.0 { east } else { west };
+            assert!((p.velocity[0] - v).abs() < 0.2, "{:?}", p.velocity);
+            let s_tires: BTreeSet<u32> = p
+                .records
+                .iter()
+                .filter(|r| r.side == Side::S)
+                .map(|r| r.axle)
+                .collect();
+            assert_eq!(
+                s_tires.len(),
+                3,
+                "velocity {:?}: S axles {s_tires:?}",
+                p.velocity
+            );
             for r in &p.records {
                 let truth = tires(x0, v, y, r.time_ns);
                 let (_, _, x, yy) = truth
