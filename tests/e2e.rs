@@ -5,10 +5,11 @@
 //! received by a subscriber here.
 //!
 //! In CI: `t07` on cameras 4 (N) and 6 (S), which look at the same stretch
-//! of deck from the two shoulders — the chain works and its outputs agree.
-//! On demand (`--ignored`, minutes): the accuracy bars on those two, on
-//! all 16 cameras of `t07`, and on `t09` (two trucks passing) on the two
-//! camera pairs at the middle of the bridge (X = 42 and 58 m).
+//! of deck from the two shoulders — the chain works and its outputs agree;
+//! and the accuracy bars on those two, on all 16 cameras of `t07`, and on
+//! `t09` (two trucks passing) on the two camera pairs at the middle of the
+//! bridge (X = 42 and 58 m). On demand (`--ignored`, minutes): `t13` (a
+//! lane change), whose bars are not met yet.
 
 #![allow(clippy::unwrap_used)]
 
@@ -394,8 +395,8 @@ fn assert_bars(o: &Outcome, vehicles: usize) {
     assert!(s.max_m <= 0.10 && s.p95_m <= 0.05, "errors\n{t}");
 }
 
-/// Met since the nodes snap each tire mask to the image's edge (p50 2.4,
-/// p95 3.4, max 3.5 cm): about a minute on two cores.
+/// Met since the nodes snap each tire mask to the image's edge (p50 2.2,
+/// p95 2.5, max 2.6 cm): about a minute on two cores.
 #[test]
 fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
     // The pair at X = 26 m sees whole trucks on X 26–70 m; coverage of the
@@ -403,7 +404,7 @@ fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
     assert_bars(&run_chain("t07", &[4, 6], Some((26.0, 70.0))), 1);
 }
 
-/// Met (p50 2.2, p95 3.0, max 3.2 cm), so it runs with the others: about
+/// Met (p50 1.7, p95 2.5, max 2.6 cm), so it runs with the others: about
 /// 3 minutes on two cores.
 #[test]
 fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
@@ -411,17 +412,19 @@ fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
     assert_bars(&run_chain("t07", &all, Some((0.0, 122.0))), 1);
 }
 
-// The rest are not met yet: the perception's contact points are not good
-// enough (see node/README.md and aggregator/README.md), so they run on
-// demand.
-
 /// The two pairs at X = 42 and 58 m look east over about X 45–90 m; the
-/// trucks pass each other there (p50 1.7, p95 7.2, max 15.3 cm).
+/// trucks pass each other there. Met since the nodes leave out the mask
+/// columns without an image edge and the tires cut by the frame, and the
+/// aggregator sends a track's stray tires to the vehicle they are on (p50
+/// 1.9, p95 4.2, max 5.6 cm): about 2 minutes on two cores.
 #[test]
-#[ignore = "minutes, and the end-to-end accuracy bars are not met yet; run with --ignored"]
 fn t09_on_the_middle_pairs_meets_the_end_to_end_bars() {
     assert_bars(&run_chain("t09", &[5, 7, 8, 10], Some((46.0, 88.0))), 2);
 }
+
+// Not met yet: each shoulder's cameras put `t13`'s truck 10–16 cm off
+// along the deck, in opposite senses (see node/README.md), so these run
+// on demand.
 
 /// `t13`'s truck changes from the N lane to the S lane at mid-bridge, in
 /// view of the middle pairs.
