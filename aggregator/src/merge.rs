@@ -1719,21 +1719,27 @@ mod tests {
         assert_eq!(passages.len(), 2);
         for p in &passages {
             let east = p.velocity[0] > 0.0;
-            let (x0, v, y) = if east {
+            let truck = if east {
                 (5.0, 16.0, -1.8)
             } else {
                 (55.0, -16.0, 1.8)
             };
-            assert!((p.velocity[0] - v).abs() < 0.2, "{:?}", p.velocity);
-            for r in &p.records {
-                let truth = tires(x0, v, y, r.time_ns);
-                let (_, _, x, yy) = truth
-                    .iter()
-                    .find(|(a, s, _, _)| *a == r.axle && *s == r.side)
-                    .copied()
-                    .expect("axle");
-                assert!((x - r.x).hypot(yy - r.y) < 0.03, "{r:?} vs {x},{yy}");
-            }
+            assert_on_truth(p, truck);
+        }
+    }
+
+    /// `p` is the passage of truck (x0, v, y) of [`tires`]: its speed
+    /// within 0.2 m/s, every record within 3 cm.
+    fn assert_on_truth(p: &Passage, (x0, v, y): (f64, f64, f64)) {
+        assert!((p.velocity[0] - v).abs() < 0.2, "{:?}", p.velocity);
+        for r in &p.records {
+            let truth = tires(x0, v, y, r.time_ns);
+            let (_, _, x, yy) = truth
+                .iter()
+                .find(|(a, s, _, _)| *a == r.axle && *s == r.side)
+                .copied()
+                .expect("axle");
+            assert!((x - r.x).hypot(yy - r.y) < 0.03, "{r:?} vs {x},{yy}");
         }
     }
 
@@ -1772,8 +1778,8 @@ mod tests {
         let passages = mg.finish();
         assert_eq!(passages.len(), 2);
         for p in &passages {
-            let (x0, v, y) = if p.velocity[0] > 0.0 { east } else { west };
-            assert!((p.velocity[0] - v).abs() < 0.2, "{:?}", p.velocity);
+            let truck = if p.velocity[0] > 0.0 { east } else { west };
+            assert_on_truth(p, truck);
             let s_tires: BTreeSet<u32> = p
                 .records
                 .iter()
@@ -1786,15 +1792,6 @@ mod tests {
                 "velocity {:?}: S axles {s_tires:?}",
                 p.velocity
             );
-            for r in &p.records {
-                let truth = tires(x0, v, y, r.time_ns);
-                let (_, _, x, yy) = truth
-                    .iter()
-                    .find(|(a, s, _, _)| *a == r.axle && *s == r.side)
-                    .copied()
-                    .expect("axle");
-                assert!((x - r.x).hypot(yy - r.y) < 0.03, "{r:?} vs {x},{yy}");
-            }
         }
     }
 

@@ -48,6 +48,22 @@ impl CameraRun {
             .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
     }
 
+    /// The 10 m bins (with at least 20 points) where fewer than 90 % of
+    /// the points lie in their 90 % ellipse, as failures named `label`.
+    fn dishonest_bins(&self, label: &str) -> Vec<String> {
+        self.honest
+            .iter()
+            .filter(|(_, (h, n))| *n >= 20 && (*h as f64) < 0.9 * *n as f64)
+            .map(|(bin, (h, n))| {
+                format!(
+                    "{label}: {}–{} m only {h}/{n} in the 90 % ellipse",
+                    bin * 10,
+                    bin * 10 + 10
+                )
+            })
+            .collect()
+    }
+
     fn report(&self, scenario: &str, cam: u32) {
         let (h, n) = self.honest_total();
         eprintln!(
@@ -229,15 +245,7 @@ fn t07_cameras_4_and_6_contact_points_meet_the_bars() {
                 "cam{cam:02}: within 30 m p95 {w95:.3} m (≤ 0.10), max {wmax:.3} m (≤ 0.33)"
             ));
         }
-        for (bin, (h, n)) in &run.honest {
-            if *n >= 20 && (*h as f64) < 0.9 * *n as f64 {
-                failures.push(format!(
-                    "cam{cam:02}: {}–{} m only {h}/{n} in the 90 % ellipse",
-                    bin * 10,
-                    bin * 10 + 10
-                ));
-            }
-        }
+        failures.extend(run.dishonest_bins(&format!("cam{cam:02}")));
     }
     assert!(failures.is_empty(), "{}", failures.join("; "));
 }
@@ -264,15 +272,7 @@ fn chosen_cameras_contact_points_are_honest() {
         if run.found == 0 {
             failures.push(format!("{item}: no tire found"));
         }
-        for (bin, (h, n)) in &run.honest {
-            if *n >= 20 && (*h as f64) < 0.9 * *n as f64 {
-                failures.push(format!(
-                    "{item}: {}–{} m only {h}/{n} in the 90 % ellipse",
-                    bin * 10,
-                    bin * 10 + 10
-                ));
-            }
-        }
+        failures.extend(run.dishonest_bins(item));
     }
     assert!(failures.is_empty(), "{}", failures.join("; "));
 }
