@@ -1201,12 +1201,12 @@ pub const INSIDE: &str = "inside another vehicle";
 /// A vehicle's body, for [`Vehicle::covers`]: its slots seen at least
 /// this often, grown by [`BODY_MARGIN_M`] along and across.
 const BODY_MIN_HITS: usize = 10;
-
-/// A bound camera track whose tires are this many `gate_m` from its
-/// vehicle, and within `gate_m` of another, is bound to the other
-/// ([`Merger::push`]).
-const REBIND_GATES: f64 = 2.0;
 const BODY_MARGIN_M: f64 = 0.5;
+
+/// A tire this many `gate_m` from its camera track's vehicle, and within
+/// `gate_m` of another, goes to the other; a track all of whose tires do
+/// is bound to it ([`Merger::push`]).
+const REBIND_GATES: f64 = 2.0;
 
 /// The merge. See the module docs.
 #[derive(Debug)]
@@ -1303,9 +1303,12 @@ impl Merger {
             // frame): a tire far from the track's vehicle and on another
             // one goes to that one, and a track all of whose tires do
             // follows them.
+            let Some(own) = self.vehicles.iter().find(|x| x.id == id) else {
+                continue;
+            };
             let targets: Vec<u64> = observed
                 .iter()
-                .map(|(_, side, p)| self.stray_target(id, *side, p).unwrap_or(id))
+                .map(|(_, side, p)| self.stray_target(own, *side, p).unwrap_or(id))
                 .collect();
             if let Some(&other) = targets.first() {
                 if other != id && targets.iter().all(|&t| t == other) {
@@ -1329,19 +1332,18 @@ impl Merger {
         }
     }
 
-    /// The vehicle a tire of a track bound to `id` belongs to instead:
-    /// one within `gate_m` of it while `id`'s nearest tire is more than
-    /// [`REBIND_GATES`] `gate_m` away; `None` when it is `id`'s.
-    fn stray_target(&self, id: u64, side: Side, p: &TirePoint) -> Option<u64> {
+    /// The vehicle a tire of a track bound to `own` belongs to instead:
+    /// one within `gate_m` of it while `own`'s nearest tire is more than
+    /// [`REBIND_GATES`] `gate_m` away; `None` when it is `own`'s.
+    fn stray_target(&self, own: &Vehicle, side: Side, p: &TirePoint) -> Option<u64> {
         let gate = self.params.gate_m;
         let one = [(side, *p)];
-        let own = self.vehicles.iter().find(|x| x.id == id)?;
         if own.distance(&one).is_some_and(|d| d <= REBIND_GATES * gate) {
             return None;
         }
         self.vehicles
             .iter()
-            .filter(|x| x.id != id)
+            .filter(|x| x.id != own.id)
             .filter_map(|x| Some((x.id, x.distance(&one)?)))
             .filter(|(_, d)| *d <= gate)
             .min_by(|a, b| a.1.total_cmp(&b.1))
@@ -1699,31 +1701,33 @@ mod tests {
         );
     }
 
+    /// The trucks of the passing tests: (x0, v, y) of [`tires`].
+    const EAST: (f64, f64, f64) = (5.0, 16.0, -1.8);
+    const WEST: (f64, f64, f64) = (55.0, -16.0, 1.8);
+
+    /// Frame `k` of [`EAST`] and [`WEST`] passing: camera "n" sees both
+    /// (tracks 1, 2), camera "s" the trucks `s_tracks` (track, truck).
+    fn push_passing(mg: &mut Merger, k: i64, s_tracks: &[(u64, (f64, f64, f64))]) {
+        let t = k * FRAME;
+        let trucks = [(1, EAST.0, EAST.1, EAST.2), (2, WEST.0, WEST.1, WEST.2)];
+        mg.push(&message("n", Side::N, (0.0, 60.0), t, &trucks, 0.01));
+        let s: Vec<_> = s_tracks
+            .iter()
+            .map(|&(track, (x0, v, y))| (track, x0, v, y))
+            .collect();
+        mg.push(&message("s", Side::S, (0.0, 60.0), t + 7 * MS, &s, 0.01));
+    }
+
     #[test]
     fn trucks_passing_in_opposite_directions_stay_two_vehicles() {
         let mut mg = Merger::new(MergeParams::default());
         for k in 0..90 {
-            let t = k * FRAME;
-            let trucks = [(1, 5.0, 16.0, -1.8), (2, 55.0, -16.0, 1.8)];
-            mg.push(&message("n", Side::N, (0.0, 60.0), t, &trucks, 0.01));
-            mg.push(&message(
-                "s",
-                Side::S,
-                (0.0, 60.0),
-                t + 7 * MS,
-                &[(4, 5.0, 16.0, -1.8), (5, 55.0, -16.0, 1.8)],
-                0.01,
-            ));
+            push_passing(&mut mg, k, &[(4, EAST), (5, WEST)]);
         }
         let passages = mg.finish();
         assert_eq!(passages.len(), 2);
         for p in &passages {
-            let east = p.velocity[0] > 0.0;
-            let truck = if east {
-                (5.0, 16.0, -1.8)
-            } else {
-                (55.0, -16.0, 1.8)
-            };
+            let truck = if p.velocity[0] > 0.0 { EAST } else { WEST };
             assert_on_truth(p, truck);
         }
     }
@@ -1750,26 +1754,15 @@ mod tests {
         // tires for six frames (seen under the eastbound truck, whose own
         // are still cut by the frame), then the eastbound's own.
         let mut mg = Merger::new(MergeParams::default());
-        let (east, west) = ((5.0, 16.0, -1.8), (55.0, -16.0, 1.8));
         for k in 0..90 {
-            let t = k * FRAME;
-            let trucks = [(1, east.0, east.1, east.2), (2, west.0, west.1, west.2)];
-            mg.push(&message("n", Side::N, (0.0, 60.0), t, &trucks, 0.01));
-            mg.push(&message(
-                "s",
-                Side::S,
-                (0.0, 60.0),
-                t + 7 * MS,
-                &[(5, west.0, west.1, west.2)],
-                0.01,
-            ));
+            push_passing(&mut mg, k, &[(5, WEST)]);
             if k >= 40 {
-                let (x0, v, y) = if k < 46 { west } else { east };
+                let (x0, v, y) = if k < 46 { WEST } else { EAST };
                 mg.push(&message(
                     "s2",
                     Side::S,
                     (0.0, 60.0),
-                    t + 13 * MS,
+                    k * FRAME + 13 * MS,
                     &[(9, x0, v, y)],
                     0.01,
                 ));
@@ -1778,7 +1771,7 @@ mod tests {
         let passages = mg.finish();
         assert_eq!(passages.len(), 2);
         for p in &passages {
-            let truck = if p.velocity[0] > 0.0 { east } else { west };
+            let truck = if p.velocity[0] > 0.0 { EAST } else { WEST };
             assert_on_truth(p, truck);
             let s_tires: BTreeSet<u32> = p
                 .records
