@@ -157,6 +157,10 @@ pub struct TiresSection {
     /// vehicle, as a multiple of the others' ([`crate::tires::hidden`]):
     /// their masks are cut, their points biased along the road.
     pub hidden_sigma_factor: f64,
+    /// A contact point with another tire's mask this far below it in its
+    /// column, pixels, is hidden by that tire and left out
+    /// ([`crate::tires::hidden::contact_on_another`]); 0 keeps them all.
+    pub occlusion_probe_px: f32,
 }
 
 impl Default for TiresSection {
@@ -174,6 +178,7 @@ impl Default for TiresSection {
             tire_gate: d.tire_gate,
             near_side_only: d.near_side_only,
             hidden_sigma_factor: d.hidden_sigma_factor,
+            occlusion_probe_px: d.occlusion_probe_px,
         }
     }
 }
@@ -614,6 +619,12 @@ impl NodeConfig {
                 format!("{} is not a factor of at least 1", ti.hidden_sigma_factor),
             );
         }
+        if !(ti.occlusion_probe_px.is_finite() && ti.occlusion_probe_px >= 0.0) {
+            return bad(
+                "tires.occlusion_probe_px",
+                format!("{} is not a distance of 0 or more", ti.occlusion_probe_px),
+            );
+        }
         if !(ti.tire_gate.is_finite() && ti.tire_gate > 0.0) {
             return bad(
                 "tires.tire_gate",
@@ -802,6 +813,7 @@ impl NodeConfig {
             tire_gate: self.tires.tire_gate,
             near_side_only: self.tires.near_side_only,
             hidden_sigma_factor: self.tires.hidden_sigma_factor,
+            occlusion_probe_px: self.tires.occlusion_probe_px,
             motion: self.motion.enabled.then_some(MotionParams {
                 threshold: self.motion.threshold,
                 min_changed: self.motion.min_changed,
@@ -873,6 +885,10 @@ onnxruntime = "libort.so"
             (
                 "[tires]\nhidden_sigma_factor = 0.5\n",
                 "tires.hidden_sigma_factor",
+            ),
+            (
+                "[tires]\nocclusion_probe_px = -1\n",
+                "tires.occlusion_probe_px",
             ),
         ];
         for (extra, key) in cases {

@@ -39,11 +39,11 @@ use deckwatch_proto::{CameraConfig, Side, SyncState};
 use crate::deck::mapping::{DeckMapper, DeckMapping, MapperParams, Quality};
 use crate::deck::pyramid::{rgb_to_gray, Gray};
 use crate::detect::onnx::YoloModel;
-use crate::detect::yolo::{BoxXyxy, DecodeParams, Mask, Region, Rgb};
+use crate::detect::yolo::{BoxXyxy, DecodeParams, Detection, Mask, Region, Rgb};
 use crate::detect::DetectError;
 use crate::motion::{MotionGate, MotionParams};
 use crate::tires::contact::{contact_point_on, ContactPoint, EdgeSnap};
-use crate::tires::hidden::hidden_behind;
+use crate::tires::hidden::{contact_on_another, hidden_behind};
 use crate::tires::hub::{hub_centre, HubParams};
 use crate::tires::side::NearSide;
 use crate::track::appearance::{ColourHistogram, Embedder};
@@ -98,6 +98,11 @@ pub struct PipelineParams {
     /// to 10.3 cm and `t07` on 16 cameras from 4.3 to 7.9 cm: it unmasks
     /// the models' own bias on each shoulder (`node/README.md`).
     pub hidden_sigma_factor: f64,
+    /// A contact point with another tire's mask this far below it in its
+    /// column (or half as far), pixels, is hidden by that tire and left
+    /// out ([`crate::tires::hidden::contact_on_another`]); 0 keeps them
+    /// all.
+    pub occlusion_probe_px: f32,
     /// Skip the models on frames where nothing moves on the deck and no
     /// vehicle is tracked ([`crate::motion`]); `None` runs them always.
     pub motion: Option<MotionParams>,
@@ -121,6 +126,7 @@ impl Default for PipelineParams {
             tire_gate: 0.6,
             near_side_only: true,
             hidden_sigma_factor: 1.0,
+            occlusion_probe_px: 2.0,
             motion: Some(MotionParams::default()),
             check_every: 15,
         }
@@ -449,6 +455,8 @@ impl Perception {
             let dims = (img.width, img.height);
             let cell_px = self.tires.layout().cell_px(&lb);
             let mut found = Vec::new();
+            // Every tire's mask, for the contacts hidden by another tire.
+            let mut masks: Vec<Mask> = Vec::new();
             for d in &tire_dets {
                 if cut_by_the_frame(&d.bbox, dims) {
                     continue;
@@ -487,9 +495,24 @@ impl Perception {
                     _ => cp,
                 };
                 t.contact += ms(t0);
-                if let Some(cp) = cp {
-                    found.push((d.score, cp, d.bbox));
+                if let Some(m) = mask {
+                    if let Some(cp) = cp {
+                        found.push((d.score, cp, d.bbox, masks.len()));
+                    }
+                    masks.push(m);
                 }
+            }
+            if self.params.occlusion_probe_px > 0.0 {
+                let t0 = Instant::now();
+                found.retain(|&(_, cp, _, own)| {
+                    let others: Vec<&Mask> = masks
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(k, m)| (k != own).then_some(m))
+                        .collect();
+                    !contact_on_another((cp.u, cp.v), &others, self.params.occlusion_probe_px)
+                });
+                t.contact += ms(t0);
             }
             let t0 = Instant::now();
             // The σ of the vehicle crop's cell, also for points found again
@@ -505,7 +528,7 @@ impl Perception {
                 vec![false; found.len()]
             };
             let mut tires = Vec::new();
-            for ((score, cp, bbox), hidden) in found.iter().zip(hidden) {
+            for ((score, cp, bbox, _), hidden) in found.iter().zip(hidden) {
                 let (u, v) = cp.opencv();
                 let s2 = if hidden {
                     sigma2 * self.params.hidden_sigma_factor.powi(2)
@@ -575,7 +598,9 @@ impl Perception {
 
     /// The tire model on a crop around `tire` ([`SecondPass`]): the mask
     /// of the detection that overlaps it most; `None` when no detection
-    /// overlaps it enough.
+    /// overlaps it enough. On `t09` camera 5 a second box ended 6 px above
+    /// a half-hidden tire's bottom, which the first box reached, and its
+    /// mask, cut there, put the point 1.1 m off along the road.
     fn look_again(
         &mut self,
         img: &Rgb<'_>,
@@ -596,7 +621,21 @@ impl Perception {
         let Some((_, d)) = best else {
             return Ok(None);
         };
-        self.tires.mask(d, &raw, &lb, (img.width, img.height))
+        // Within the first box across the image, the second is the same
+        // tire, and may end short of its bottom: the mask is decoded down
+        // to the lower of the two. Not otherwise: near a camera the first
+        // box (coarse cells) often reaches 10–20 px below the tire.
+        let within = d.bbox.x1 >= tire.x1 - WITHIN_PX && d.bbox.x2 <= tire.x2 + WITHIN_PX;
+        let bbox = BoxXyxy {
+            y2: if within {
+                d.bbox.y2.max(tire.y2)
+            } else {
+                d.bbox.y2
+            },
+            ..d.bbox
+        };
+        let d = Detection { bbox, ..d.clone() };
+        self.tires.mask(&d, &raw, &lb, (img.width, img.height))
     }
 
     /// The tires of `vehicle` on the side facing the camera.
@@ -803,6 +842,10 @@ fn mapping_info(m: &DeckMapping) -> MappingInfo {
 /// A tire box this close to the frame's left, right or bottom edge (px)
 /// is taken for cut by it.
 const FRAME_CUT_PX: f32 = 2.0;
+
+/// How far (px) the second look's box may reach beyond the first's across
+/// the image and still be taken as the same tire ([`Perception::look_again`]).
+const WITHIN_PX: f32 = 2.0;
 
 /// Whether a tire's box reaches the left, right or bottom edge of the
 /// frame: the frame cuts the tire there, and the mask's outline along the

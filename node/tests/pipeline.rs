@@ -19,17 +19,40 @@ use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
 /// truth in the image is the one found.
 const TIRE_RADIUS_M: f64 = 0.52;
 
+/// How many of the worst points within 30 m a report lists.
+const WORST_SHOWN: usize = 8;
+
+/// A found tire within 30 m of the camera.
+#[derive(Clone)]
+struct NearPoint {
+    /// World error (m), and signed along X and Y.
+    error: f64,
+    signed: [f64; 2],
+    frame: u64,
+    /// The truth tire: axle, side, ground distance (m), pixel.
+    axle: u32,
+    side: String,
+    ground: f64,
+    pixel: [f64; 2],
+    pixel_error: f64,
+}
+
 /// One camera of `t07` through the pipeline, scored against the truth.
 struct CameraRun {
     /// Each vehicle track: (first frame, last frame, frames reported).
     tracks: std::collections::BTreeMap<u64, (u64, u64, u64)>,
     visible: usize,
     found: usize,
+    /// Reported tires, and those that matched no visible tire.
+    reported: usize,
+    unmatched: usize,
     /// Contact pixel error of each found tire (px).
     pixel_err: Vec<f64>,
     /// World error of the points within 30 m (ground distance) of the
     /// camera (m).
     world_err_30: Vec<f64>,
+    /// The points within 30 m, for the worst of them.
+    near_points: Vec<NearPoint>,
     /// Per 10 m of ground distance: (points in the 90 % ellipse, points).
     honest: std::collections::BTreeMap<u32, (usize, usize)>,
     /// Per 10 m of ground distance: (pixel error px, world error m) of
@@ -39,6 +62,9 @@ struct CameraRun {
     /// m) of each point, for the biases.
     signed: std::collections::BTreeMap<u32, Vec<[f64; 4]>>,
     timings: Vec<deckwatch_proto::message::StageTimings>,
+    /// Per 10 m of ground distance, the visible tires not found: (in
+    /// frames without a vehicle reported, in frames with one).
+    missed: std::collections::BTreeMap<u32, (usize, usize)>,
 }
 
 impl CameraRun {
@@ -67,10 +93,12 @@ impl CameraRun {
     fn report(&self, scenario: &str, cam: u32) {
         let (h, n) = self.honest_total();
         eprintln!(
-            "{scenario} cam{cam:02}: tracks (first frame, last, frames) {:?}; {}/{} visible tires found; contact pixel error p50 {:.2} p95 {:.2} px; world error within 30 m p95 {:.3} max {:.3} m; {h}/{n} in the 90 % ellipse",
+            "{scenario} cam{cam:02}: tracks (first frame, last, frames) {:?}; {}/{} visible tires found; {}/{} reported tires matched none; contact pixel error p50 {:.2} p95 {:.2} px; world error within 30 m p95 {:.3} max {:.3} m; {h}/{n} in the 90 % ellipse",
             self.tracks,
             self.found,
             self.visible,
+            self.unmatched,
+            self.reported,
             percentile(self.pixel_err.clone(), 0.5),
             percentile(self.pixel_err.clone(), 0.95),
             percentile(self.world_err_30.clone(), 0.95),
@@ -102,6 +130,31 @@ impl CameraRun {
                 mean(3),
             );
         }
+        for (bin, (no_vehicle, with_vehicle)) in &self.missed {
+            eprintln!(
+                "  {:>2}–{:<2} m: {} visible tires not found, {no_vehicle} in frames without a vehicle reported",
+                bin * 10,
+                bin * 10 + 10,
+                no_vehicle + with_vehicle
+            );
+        }
+        let mut worst = self.near_points.clone();
+        worst.sort_by(|a, b| b.error.total_cmp(&a.error));
+        for p in worst.iter().take(WORST_SHOWN) {
+            eprintln!(
+                "  worst within 30 m: {:.3} m ({:+.3}, {:+.3}) at frame {}, axle {} {}, {:.1} m away, at ({:.1}, {:.1}) px, pixel error {:.2} px",
+                p.error,
+                p.signed[0],
+                p.signed[1],
+                p.frame,
+                p.axle,
+                p.side,
+                p.ground,
+                p.pixel[0],
+                p.pixel[1],
+                p.pixel_error
+            );
+        }
     }
 }
 
@@ -122,12 +175,16 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
         tracks: Default::default(),
         visible: 0,
         found: 0,
+        reported: 0,
+        unmatched: 0,
         pixel_err: Vec::new(),
         world_err_30: Vec::new(),
+        near_points: Vec::new(),
         honest: Default::default(),
         errors: Default::default(),
         signed: Default::default(),
         timings: Vec::new(),
+        missed: Default::default(),
     };
     for k in 0..stream.frame_count() {
         let image = stream.next(k);
@@ -152,21 +209,48 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
             e.2 += 1;
         }
         let reported: Vec<_> = msg.vehicles.iter().flat_map(|v| v.tires.iter()).collect();
-        for p in pixel_truth(&rig, k, t, &motions, &image) {
-            if !p.visible {
-                continue;
+        let truth: Vec<_> = pixel_truth(&rig, k, t, &motions, &image)
+            .into_iter()
+            .filter(|p| p.visible)
+            .collect();
+        // Found: a reported tire within the tire's own radius in the image
+        // (a fixed 15 px hid the near tires' worst points, which are tens of
+        // pixels off), and at least 15 px far away; one to one, closest
+        // pairs first (far away a tandem's two tires lie within each
+        // other's radius, and one reported point must not count for both).
+        let mut pairs = Vec::new();
+        for (i, p) in truth.iter().enumerate() {
+            let (u, v) = (p.u.unwrap(), p.v.unwrap());
+            let radius_px = (fx * TIRE_RADIUS_M / p.depth_m).max(15.0);
+            for (j, r) in reported.iter().enumerate() {
+                let d = (r.pixel[0] - u).hypot(r.pixel[1] - v);
+                if d <= radius_px {
+                    pairs.push((d, i, j));
+                }
             }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut matched = vec![None; truth.len()];
+        let mut taken = vec![false; reported.len()];
+        for (d, i, j) in pairs {
+            if matched[i].is_none() && !taken[j] {
+                matched[i] = Some((d, reported[j]));
+                taken[j] = true;
+            }
+        }
+        run.unmatched += taken.iter().filter(|t| !**t).count();
+        run.reported += reported.len();
+        for (p, best) in truth.iter().zip(matched) {
             let (u, v) = (p.u.unwrap(), p.v.unwrap());
             run.visible += 1;
-            let best = reported
-                .iter()
-                .map(|r| ((r.pixel[0] - u).hypot(r.pixel[1] - v), r))
-                .min_by(|a, b| a.0.total_cmp(&b.0));
-            // Found: a reported tire within the tire's own radius in the
-            // image (a fixed 15 px hid the near tires' worst points, which
-            // are tens of pixels off), and at least 15 px far away.
-            let radius_px = (fx * TIRE_RADIUS_M / p.depth_m).max(15.0);
-            let Some((d, r)) = best.filter(|b| b.0 <= radius_px) else {
+            let Some((d, r)) = best else {
+                let ground = (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
+                let e = run.missed.entry((ground / 10.0) as u32).or_default();
+                if msg.vehicles.is_empty() {
+                    e.0 += 1;
+                } else {
+                    e.1 += 1;
+                }
                 continue;
             };
             run.found += 1;
@@ -190,6 +274,16 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
                     .push([r.pixel[0] - u, r.pixel[1] - v, ex, ey]);
                 if ground <= 30.0 {
                     run.world_err_30.push(ex.hypot(ey));
+                    run.near_points.push(NearPoint {
+                        error: ex.hypot(ey),
+                        signed: [ex, ey],
+                        frame: k,
+                        axle: p.axle,
+                        side: format!("{:?}", p.side),
+                        ground,
+                        pixel: [u, v],
+                        pixel_error: d,
+                    });
                 }
             }
         }

@@ -83,6 +83,14 @@ fn down_normal(travel: (f32, f32)) -> Option<(f32, f32)> {
 /// columns without an edge are left out ([`contact_point_on`]).
 const MIN_SNAPPED_COLUMNS: usize = 3;
 
+/// The largest step along the normal between a column's bottom edge and
+/// its neighbour's for the outline to continue there, pixels.
+const MAX_OUTLINE_STEP_PX: f32 = 2.0;
+
+/// With at least this many columns continued by a neighbour, the others
+/// (spurs) are left out ([`contact_point_on`]).
+const MIN_CONTINUED_COLUMNS: usize = 3;
+
 /// How far below the support line the outline still counts as its flat
 /// bottom, pixels (along the normal).
 const FLAT: f32 = 0.5;
@@ -205,8 +213,9 @@ pub fn contact_point_on(
     if mask.prob.len() != r.width * r.height {
         return None;
     }
-    let mut edges: Vec<Option<f32>> = (0..r.width).map(|c| bottom_edge(mask, c)).collect();
-    let columns = edges.iter().filter(|e| e.is_some()).count();
+    let outline: Vec<Option<f32>> = (0..r.width).map(|c| bottom_edge(mask, c)).collect();
+    let columns = outline.iter().filter(|e| e.is_some()).count();
+    let mut edges = outline.clone();
     if let Some((img, snap)) = image {
         let reach = (snap.reach * r.height as f32).max(snap.min_reach_px);
         let snapped: Vec<Option<f32>> = edges
@@ -220,7 +229,29 @@ pub fn contact_point_on(
             edges = snapped;
         }
     }
-    let score = |c: usize| edges[c].map(|v| nx * ((r.x + c) as f32 + 0.5) + ny * v);
+    let along_n =
+        |e: &[Option<f32>], c: usize| e[c].map(|v| nx * ((r.x + c) as f32 + 0.5) + ny * v);
+    // A column the outline does not continue from is a spur, not the
+    // tire's bottom: at the support point the outline is tangent to the
+    // support line, so a neighbouring column (its edge, or the mask's
+    // where it has none) lies within a pixel or so of it along `n`.
+    let continued: Vec<Option<f32>> = (0..r.width)
+        .map(|c| {
+            let s = along_n(&edges, c)?;
+            let neighbours = [c.checked_sub(1), (c + 1 < r.width).then_some(c + 1)];
+            neighbours
+                .into_iter()
+                .flatten()
+                .filter_map(|k| along_n(&edges, k).or_else(|| along_n(&outline, k)))
+                .any(|sk| (sk - s).abs() <= MAX_OUTLINE_STEP_PX)
+                .then_some(edges[c])
+                .flatten()
+        })
+        .collect();
+    if continued.iter().flatten().count() >= MIN_CONTINUED_COLUMNS {
+        edges = continued;
+    }
+    let score = |c: usize| along_n(&edges, c);
     let best = (0..r.width)
         .filter_map(|c| score(c).map(|s| (c, s)))
         .max_by(|a, b| a.1.total_cmp(&b.1))?
@@ -344,6 +375,36 @@ mod tests {
             }
         }
         assert!(worst > 0.0);
+    }
+
+    #[test]
+    fn a_spur_the_outline_does_not_continue_is_not_the_support_point() {
+        // A tire (ellipse 14 × 20 about (120, 70), bottom at 90) whose mask
+        // also holds a one-column finger at its left, down to row 93: the
+        // model reaching into the tire beside it (`t07` camera 4, frame 80).
+        let region = Region {
+            x: 90,
+            y: 40,
+            width: 60,
+            height: 60,
+        };
+        let mut m = ellipse(120.0, 70.0, 14.0, 20.0, 0.0, region);
+        for row in 66..93 {
+            m.prob[(row - region.y) * region.width + (105 - region.x)] = 1.0;
+        }
+        for travel in [(1.0, 0.0), (1.0, 0.2), (-1.0, 0.15)] {
+            let got = contact_point(&m, travel).unwrap();
+            let clean =
+                contact_point(&ellipse(120.0, 70.0, 14.0, 20.0, 0.0, region), travel).unwrap();
+            assert!(
+                (got.u - clean.u).abs() < 0.05 && (got.v - clean.v).abs() < 0.05,
+                "travel {travel:?}: got ({}, {}), without the finger ({}, {})",
+                got.u,
+                got.v,
+                clean.u,
+                clean.v
+            );
+        }
     }
 
     /// A grey image (as RGB) of the anti-aliased ellipse at `level` on a
