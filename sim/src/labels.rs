@@ -70,6 +70,14 @@ pub const MIN_TIRE_PIXELS: usize = 12;
 pub const MIN_CROP_HEIGHT: usize = 32;
 /// Margin added around a vehicle's box for its crop, as a share of the box.
 pub const CROP_MARGIN: f64 = 0.1;
+/// How far ahead of the camera, along the bridge, vehicles are placed (m).
+/// Out to where a test camera (5 m up, pitched 30°) loses a truck at the
+/// top of its frame: its tires are seen to about 66 m, the body cut off
+/// first. With vehicles only up to 45 m ahead the detector saw no such
+/// far, cut trucks, and missed them: on `t07` camera 4, 76 of the 86
+/// visible tires not found were at 40–70 m in frames where no vehicle was
+/// found at all.
+pub const VEHICLE_AHEAD_M: (f64, f64) = (4.0, 70.0);
 
 /// A randomised scene: camera, vehicles and look.
 #[derive(Debug, Clone)]
@@ -134,7 +142,7 @@ pub fn random_scene(seed: u64, index: u64, width: u32, height: u32) -> LabelScen
         } else {
             std::f64::consts::PI
         } + rng.range(-0.05, 0.05);
-        let x = cam_x + look_dir * rng.range(4.0, 45.0);
+        let x = cam_x + look_dir * rng.range(VEHICLE_AHEAD_M.0, VEHICLE_AHEAD_M.1);
         let clash = vehicles.iter().any(|(s, p, _)| {
             (p.x - x).abs() < (s.length + spec.length) / 2.0 + 0.5
                 && (p.y - lane_y).abs() < (s.width + spec.width) / 2.0 + 0.2
