@@ -106,6 +106,7 @@ pub struct TrackSection {
     pub max_iou_distance: f32,
     pub max_age: u32,
     pub n_init: u32,
+    pub iou_max_age: u32,
 }
 
 impl Default for TrackSection {
@@ -117,6 +118,7 @@ impl Default for TrackSection {
             max_iou_distance: d.max_iou_distance,
             max_age: d.max_age,
             n_init: d.n_init,
+            iou_max_age: d.iou_max_age,
         }
     }
 }
@@ -561,6 +563,12 @@ impl NodeConfig {
         if t.n_init == 0 {
             return bad("track.n_init", "must be at least 1".into());
         }
+        if t.iou_max_age == 0 || t.iou_max_age > t.max_age {
+            return bad(
+                "track.iou_max_age",
+                format!("{} is not in 1..=max_age ({})", t.iou_max_age, t.max_age),
+            );
+        }
         if t.nn_budget == 0 {
             return bad("track.nn_budget", "must be at least 1".into());
         }
@@ -795,6 +803,7 @@ impl NodeConfig {
                 max_iou_distance: t.max_iou_distance,
                 max_age: t.max_age,
                 n_init: t.n_init,
+                iou_max_age: t.iou_max_age,
             },
             crop_margin: self.tires.crop_margin,
             edge_snap: (self.tires.edge_snap_reach > 0.0).then(|| EdgeSnap {
@@ -886,6 +895,7 @@ onnxruntime = "libort.so"
                 "[tires]\nhidden_sigma_factor = 0.5\n",
                 "tires.hidden_sigma_factor",
             ),
+            ("[track]\niou_max_age = 11\n", "track.iou_max_age"),
             (
                 "[tires]\nocclusion_probe_px = -1\n",
                 "tires.occlusion_probe_px",

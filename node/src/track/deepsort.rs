@@ -6,8 +6,9 @@
 //! smallest cosine distance between the detection's feature and the
 //! track's gallery of its last `nn_budget` features), with pairs outside
 //! the Kalman filter's χ²(4) 95 % gate or beyond `max_cosine_distance`
-//! forbidden; tentative tracks and those missed only last frame then get an
-//! IoU match (cost `1 − IoU`, at most `max_iou_distance`). Assignments are
+//! forbidden; tentative tracks and confirmed ones missed for at most
+//! `iou_max_age` frames then get an IoU match (cost `1 − IoU`, at most
+//! `max_iou_distance`; the paper: missed only last frame). Assignments are
 //! solved optimally (Kuhn–Munkres, from the `pathfinding` crate). A track
 //! is confirmed after `n_init` hits in a row, a tentative track dies when
 //! missed, a confirmed one after `max_age` frames unseen.
@@ -17,6 +18,13 @@
 //! only orders candidates. The default here, 0.3, gates with the built-in
 //! colour descriptor (same vehicle: ≲ 0.05 between frames; different
 //! paint: ≳ 0.5).
+//!
+//! `iou_max_age` is 3 here, not the paper's 1: a truck entering the frame
+//! beside a camera has a box cut by the frame's edge, which grows on one
+//! side only, and the constant-velocity filter's gate does not hold it
+//! (on `t07` camera 6 the detection was 14–20 beyond the χ²(4) gate of
+//! 9.5 at IoU 0.45–0.5); missed two frames in a row there, the track was
+//! lost and the truck started a second one.
 
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
@@ -34,6 +42,9 @@ pub struct DeepSortParams {
     pub max_iou_distance: f32,
     pub max_age: u32,
     pub n_init: u32,
+    /// Confirmed tracks missed for at most this many frames take part in
+    /// the IoU matching (see the module docs).
+    pub iou_max_age: u32,
 }
 
 impl Default for DeepSortParams {
@@ -44,6 +55,7 @@ impl Default for DeepSortParams {
             max_iou_distance: 0.7,
             max_age: 10,
             n_init: 3,
+            iou_max_age: 3,
         }
     }
 }
@@ -273,8 +285,8 @@ impl DeepSort {
                 unmatched_tracks_a.push(k);
             }
         }
-        // IoU matching: unconfirmed tracks, and confirmed ones missed just
-        // this frame.
+        // IoU matching: unconfirmed tracks, and confirmed ones missed for
+        // at most `iou_max_age` frames.
         let iou_rows: Vec<usize> = unconfirmed
             .iter()
             .copied()
@@ -282,7 +294,7 @@ impl DeepSort {
                 unmatched_tracks_a
                     .iter()
                     .copied()
-                    .filter(|&k| self.tracks[k].time_since_update == 1),
+                    .filter(|&k| self.tracks[k].time_since_update <= p.iou_max_age),
             )
             .collect();
         let cost: Vec<f32> = iou_rows
@@ -293,7 +305,7 @@ impl DeepSort {
                 unmatched_dets.iter().map(move |&d| (b, tsu, d))
             })
             .map(|(b, tsu, d)| {
-                if tsu > 1 {
+                if tsu > p.iou_max_age {
                     INFEASIBLE
                 } else {
                     1.0 - b.iou(&detections[d].bbox)
@@ -434,6 +446,45 @@ mod tests {
         }
         assert!(ids.iter().all(|i| i.is_some()));
         assert_ne!(ids[0], ids[1]);
+    }
+
+    #[test]
+    fn a_truck_entering_at_the_frames_edge_keeps_its_track_through_two_misses() {
+        // The box is cut by the left edge: x1 stays at 0 while the truck
+        // comes in, so the box grows to the right and its centre moves half
+        // as fast as the truck (t07 camera 6, frames 37–45).
+        let entering = |k: usize| TrackInput {
+            bbox: BoxXyxy {
+                x1: 0.0,
+                y1: 300.0 - 12.0 * k as f32,
+                x2: 180.0 + 48.0 * k as f32,
+                y2: 710.0,
+            },
+            score: 0.6,
+            class: 0,
+            feature: vec![1.0, 0.0, 0.0, 0.0],
+        };
+        for iou_max_age in [1, 3] {
+            let mut ds = DeepSort::new(DeepSortParams {
+                iou_max_age,
+                ..DeepSortParams::default()
+            });
+            for k in 0..6 {
+                ds.update(&[entering(k)]);
+            }
+            ds.update(&[]);
+            ds.update(&[]);
+            for k in 8..12 {
+                ds.update(&[entering(k)]);
+            }
+            let ids: Vec<u64> = ds.tracks().iter().map(|t| t.id).collect();
+            if iou_max_age == 1 {
+                // The paper's rule: the gate fails, a second track starts.
+                assert!(ids.len() > 1, "iou_max_age 1: tracks {ids:?}");
+            } else {
+                assert_eq!(confirmed(&ds), vec![(1, 0)], "tracks {ids:?}");
+            }
+        }
     }
 
     #[test]
