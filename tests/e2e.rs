@@ -395,8 +395,8 @@ fn assert_bars(o: &Outcome, vehicles: usize) {
     assert!(s.max_m <= 0.10 && s.p95_m <= 0.05, "errors\n{t}");
 }
 
-/// Met since the nodes snap each tire mask to the image's edge (p50 2.2,
-/// p95 2.5, max 2.6 cm): about a minute on two cores.
+/// Met since the nodes snap each tire mask to the image's edge (p50 2.3,
+/// p95 2.5, max 2.5 cm): about a minute on two cores.
 #[test]
 fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
     // The pair at X = 26 m sees whole trucks on X 26–70 m; coverage of the
@@ -404,7 +404,7 @@ fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
     assert_bars(&run_chain("t07", &[4, 6], Some((26.0, 70.0))), 1);
 }
 
-/// Met (p50 1.7, p95 2.5, max 2.6 cm), so it runs with the others: about
+/// Met (p50 2.0, p95 3.0, max 3.3 cm), so it runs with the others: about
 /// 3 minutes on two cores.
 #[test]
 fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
@@ -415,8 +415,9 @@ fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
 /// The two pairs at X = 42 and 58 m look east over about X 45–90 m; the
 /// trucks pass each other there. Met since the nodes leave out the mask
 /// columns without an image edge and the tires cut by the frame, and the
-/// aggregator sends a track's stray tires to the vehicle they are on (p50
-/// 1.9, p95 4.2, max 5.6 cm): about 2 minutes on two cores.
+/// aggregator sends a track's stray tires to the vehicle they are on, and
+/// leave out contacts hidden by another tire (p50 1.5, p95 2.8, max 4.8
+/// cm): about 2 minutes on two cores.
 #[test]
 fn t09_on_the_middle_pairs_meets_the_end_to_end_bars() {
     assert_bars(&run_chain("t09", &[5, 7, 8, 10], Some((46.0, 88.0))), 2);
