@@ -505,12 +505,11 @@ impl Perception {
             if self.params.occlusion_probe_px > 0.0 {
                 let t0 = Instant::now();
                 found.retain(|&(_, cp, _, own)| {
-                    let others: Vec<&Mask> = masks
+                    let others = masks
                         .iter()
                         .enumerate()
-                        .filter_map(|(k, m)| (k != own).then_some(m))
-                        .collect();
-                    !contact_on_another((cp.u, cp.v), &others, self.params.occlusion_probe_px)
+                        .filter_map(|(k, m)| (k != own).then_some(m));
+                    !contact_on_another((cp.u, cp.v), others, self.params.occlusion_probe_px)
                 });
                 t.contact += ms(t0);
             }
@@ -626,16 +625,18 @@ impl Perception {
         // to the lower of the two. Not otherwise: near a camera the first
         // box (coarse cells) often reaches 10–20 px below the tire.
         let within = d.bbox.x1 >= tire.x1 - WITHIN_PX && d.bbox.x2 <= tire.x2 + WITHIN_PX;
-        let bbox = BoxXyxy {
-            y2: if within {
-                d.bbox.y2.max(tire.y2)
-            } else {
-                d.bbox.y2
-            },
-            ..d.bbox
-        };
-        let d = Detection { bbox, ..d.clone() };
-        self.tires.mask(&d, &raw, &lb, (img.width, img.height))
+        let dims = (img.width, img.height);
+        if within && tire.y2 > d.bbox.y2 {
+            let deeper = Detection {
+                bbox: BoxXyxy {
+                    y2: tire.y2,
+                    ..d.bbox
+                },
+                ..d.clone()
+            };
+            return self.tires.mask(&deeper, &raw, &lb, dims);
+        }
+        self.tires.mask(d, &raw, &lb, dims)
     }
 
     /// The tires of `vehicle` on the side facing the camera.

@@ -24,15 +24,19 @@ use crate::detect::yolo::{BoxXyxy, Mask};
 /// its column, or half of that, at probability ≥ 0.5. The column, because
 /// the outline is each column's bottom crossing: below it lies what cut
 /// the mask there.
-pub fn contact_on_another(at: (f32, f32), others: &[&Mask], probe_px: f32) -> bool {
+pub fn contact_on_another<'a>(
+    at: (f32, f32),
+    others: impl IntoIterator<Item = &'a Mask>,
+    probe_px: f32,
+) -> bool {
     if !(at.0 >= 0.0 && at.1 >= 0.0) {
         return false;
     }
     let x = at.0.floor() as usize;
-    [0.5 * probe_px, probe_px].into_iter().any(|d| {
-        let y = (at.1 + d).floor() as usize;
-        others.iter().any(|m| m.at(x, y) >= 0.5)
-    })
+    let rows = [0.5 * probe_px, probe_px].map(|d| (at.1 + d).floor() as usize);
+    others
+        .into_iter()
+        .any(|m| rows.iter().any(|&y| m.at(x, y) >= 0.5))
 }
 
 /// For each box, whether it meets (overlaps, or lies within `touch` px
@@ -86,14 +90,14 @@ mod tests {
             height: 40,
         };
         let near = mask(region, |x, y| (x - 50.0).hypot(y - 50.0) <= 10.0);
-        assert!(contact_on_another((45.0, 41.0), &[&near], 2.0));
-        assert!(!contact_on_another((50.0, 60.5), &[&near], 2.0));
+        assert!(contact_on_another((45.0, 41.0), [&near], 2.0));
+        assert!(!contact_on_another((50.0, 60.5), [&near], 2.0));
         // Just above the nearer tire's top: the probe reaches it, or not.
-        assert!(contact_on_another((50.0, 39.2), &[&near], 2.0));
-        assert!(!contact_on_another((50.0, 37.0), &[&near], 2.0));
+        assert!(contact_on_another((50.0, 39.2), [&near], 2.0));
+        assert!(!contact_on_another((50.0, 37.0), [&near], 2.0));
         // No other mask, or outside the image: not hidden.
-        assert!(!contact_on_another((45.0, 41.0), &[], 2.0));
-        assert!(!contact_on_another((-1.0, 41.0), &[&near], 2.0));
+        assert!(!contact_on_another((45.0, 41.0), [], 2.0));
+        assert!(!contact_on_another((-1.0, 41.0), [&near], 2.0));
     }
 
     fn bx(x1: f32, y1: f32, x2: f32, y2: f32) -> BoxXyxy {
