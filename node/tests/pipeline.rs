@@ -48,10 +48,7 @@ struct CameraRun {
     unmatched: usize,
     /// Contact pixel error of each found tire (px).
     pixel_err: Vec<f64>,
-    /// World error of the points within 30 m (ground distance) of the
-    /// camera (m).
-    world_err_30: Vec<f64>,
-    /// The points within 30 m, for the worst of them.
+    /// The points within 30 m (ground distance) of the camera.
     near_points: Vec<NearPoint>,
     /// Per 10 m of ground distance: (points in the 90 % ellipse, points).
     honest: std::collections::BTreeMap<u32, (usize, usize)>,
@@ -68,6 +65,11 @@ struct CameraRun {
 }
 
 impl CameraRun {
+    /// World error of the points within 30 m of the camera (m).
+    fn world_err_30(&self) -> Vec<f64> {
+        self.near_points.iter().map(|p| p.error).collect()
+    }
+
     fn honest_total(&self) -> (usize, usize) {
         self.honest
             .values()
@@ -101,8 +103,8 @@ impl CameraRun {
             self.reported,
             percentile(self.pixel_err.clone(), 0.5),
             percentile(self.pixel_err.clone(), 0.95),
-            percentile(self.world_err_30.clone(), 0.95),
-            percentile(self.world_err_30.clone(), 1.0),
+            percentile(self.world_err_30(), 0.95),
+            percentile(self.world_err_30(), 1.0),
         );
         for (bin, (h, n)) in &self.honest {
             let errs = self.errors.get(bin).cloned().unwrap_or_default();
@@ -178,7 +180,6 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
         reported: 0,
         unmatched: 0,
         pixel_err: Vec::new(),
-        world_err_30: Vec::new(),
         near_points: Vec::new(),
         honest: Default::default(),
         errors: Default::default(),
@@ -273,7 +274,6 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
                     .or_default()
                     .push([r.pixel[0] - u, r.pixel[1] - v, ex, ey]);
                 if ground <= 30.0 {
-                    run.world_err_30.push(ex.hypot(ey));
                     run.near_points.push(NearPoint {
                         error: ex.hypot(ey),
                         signed: [ex, ey],
@@ -329,8 +329,8 @@ fn t07_cameras_4_and_6_contact_points_meet_the_bars() {
         let run = run_camera("t07", cam);
         run.report("t07", cam);
         let px95 = percentile(run.pixel_err.clone(), 0.95);
-        let w95 = percentile(run.world_err_30.clone(), 0.95);
-        let wmax = percentile(run.world_err_30.clone(), 1.0);
+        let w95 = percentile(run.world_err_30(), 0.95);
+        let wmax = percentile(run.world_err_30(), 1.0);
         if px95 > 3.0 {
             failures.push(format!("cam{cam:02}: pixel p95 {px95:.2} px > 3"));
         }
