@@ -23,7 +23,16 @@
 //!   frames held only far-side tires; a single spurious detection on the
 //!   road does not move it);
 //! - a tire more than [`FAR_SIDE_OFFSET_M`] beyond the line is on the far
-//!   side.
+//!   side;
+//! - when every tire is that far beyond the line in [`FARTHER_FRAMES`]
+//!   frames in a row, the line was not this vehicle's near side (another
+//!   vehicle's tires in its crop, or a spurious detection, started it) and
+//!   moves out to the nearest tire. A vehicle's near-side tires face the
+//!   camera and are the ones seen best: they do not stay unseen for that
+//!   long while its far side, under the body, is seen. Without this rule a
+//!   line started too near never recovers: on `t09` camera 7 the truck in
+//!   the far lane, whose track began while it passed the near lane's truck,
+//!   lost all its tires for 150 frames.
 
 /// A tire this far beyond the near line (m, lateral) is on the far side:
 /// half the narrowest track width (1.2 m).
@@ -35,6 +44,10 @@ pub const LINE_GAIN: f64 = 0.2;
 /// Frames in a row a nearer line must be seen before it is adopted.
 pub const NEARER_FRAMES: u32 = 2;
 
+/// Frames in a row with every tire beyond the line before the line moves
+/// out to the nearest of them.
+pub const FARTHER_FRAMES: u32 = 5;
+
 /// The near side's line of one vehicle track.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct NearSide {
@@ -42,6 +55,8 @@ pub struct NearSide {
     line: Option<f64>,
     /// Consecutive frames whose nearest tire was well inside the line.
     nearer: u32,
+    /// Consecutive frames whose nearest tire was well beyond the line.
+    farther: u32,
 }
 
 impl NearSide {
@@ -66,17 +81,25 @@ impl NearSide {
             match self.line {
                 None => self.line = Some(m),
                 Some(l) if m < l - FAR_SIDE_OFFSET_M => {
+                    self.farther = 0;
                     self.nearer += 1;
                     if self.nearer >= NEARER_FRAMES {
                         self.line = Some(m);
                         self.nearer = 0;
                     }
                 }
+                Some(l) if m > l + FAR_SIDE_OFFSET_M => {
+                    self.nearer = 0;
+                    self.farther += 1;
+                    if self.farther >= FARTHER_FRAMES {
+                        self.line = Some(m);
+                        self.farther = 0;
+                    }
+                }
                 Some(l) => {
                     self.nearer = 0;
-                    if m <= l + FAR_SIDE_OFFSET_M {
-                        self.line = Some(l + LINE_GAIN * (m - l));
-                    }
+                    self.farther = 0;
+                    self.line = Some(l + LINE_GAIN * (m - l));
                 }
             }
         }
@@ -138,6 +161,29 @@ mod tests {
         let mut s = NearSide::default();
         s.classify(&[Some(NEAR), Some(FAR)]);
         s.classify(&[Some(0.5), Some(NEAR), Some(FAR)]);
+        assert_eq!(s.classify(&[Some(NEAR), Some(FAR)]), [true, false]);
+        assert_eq!(s.line(), Some(NEAR));
+    }
+
+    #[test]
+    fn a_line_started_on_another_vehicles_tires_moves_out_to_its_own() {
+        let mut s = NearSide::default();
+        // The first frame's crop held the near lane's truck's tire, 3.5 m
+        // nearer than this truck's near side.
+        assert_eq!(s.classify(&[Some(NEAR - 3.5)]), [true]);
+        for k in 1..FARTHER_FRAMES {
+            assert_eq!(
+                s.classify(&[Some(NEAR), Some(FAR)]),
+                [false, false],
+                "frame {k}"
+            );
+        }
+        assert_eq!(s.classify(&[Some(NEAR), Some(FAR)]), [true, false]);
+        assert_eq!(s.line(), Some(NEAR));
+        // A few frames of the far side alone do not move it.
+        for _ in 1..FARTHER_FRAMES {
+            assert_eq!(s.classify(&[Some(FAR)]), [false]);
+        }
         assert_eq!(s.classify(&[Some(NEAR), Some(FAR)]), [true, false]);
         assert_eq!(s.line(), Some(NEAR));
     }
