@@ -4,6 +4,8 @@
 Steps (each can be run alone; `all` runs them in order):
 
   dataset   deckwatch-sim labels -> WORK/data (seeded; checksum written)
+  recover   the committed ONNX models -> the weights of the stage they were
+            exported from, for `train` to go on from (not part of `all`)
   train     ultralytics, from the yaml (no pretrained weights), resumable
   val       ultralytics val on the held-out split -> metrics
   export    ONNX -> models/vehicle-det.onnx, models/tire-seg.onnx
@@ -41,8 +43,13 @@ VAL_EVERY = 10
 # from the previous stage's last weights. A stage is one ultralytics run
 # (resumable on its own); stages let a CPU-bound budget be spent in pieces
 # without changing what an earlier, already-exported stage was.
-VEHICLE = dict(name="vehicle-det", cfg="yolov8n.yaml", data="vehicles", imgsz=320, stages=[25, 20, 25], batch=16)
-TIRE = dict(name="tire-seg", cfg="yolov8n-seg.yaml", data="tires", imgsz=160, stages=[30, 25, 30], batch=16)
+# `exported` is the stage the committed ONNX file was exported from; `recover`
+# rebuilds that stage's weights from it, so that a later stage can start from
+# the committed model when its training runs are gone.
+VEHICLE = dict(name="vehicle-det", cfg="yolov8n.yaml", data="vehicles", imgsz=320, stages=[25, 20, 25], batch=16,
+               exported=3)
+TIRE = dict(name="tire-seg", cfg="yolov8n-seg.yaml", data="tires", imgsz=160, stages=[30, 25, 30], batch=16,
+            exported=3)
 SEED = 0
 
 
@@ -114,11 +121,152 @@ def final_weights(spec: dict) -> Path:
 
 
 def stage_done(run: Path, epochs: int) -> bool:
-    """A stage is done when its results table has all its epochs."""
+    """A stage is done when its results table has all its epochs, or when its
+    weights were recovered from its export (`recover`)."""
+    if (run / RECOVERED).exists():
+        return True
     results = run / "results.csv"
     if not results.exists():
         return False
     return len(results.read_text().strip().splitlines()) - 1 >= epochs
+
+
+RECOVERED = "recovered.json"
+# Images whose activations set the recovered batch-norm statistics.
+CALIBRATION_IMAGES = 64
+
+
+def step_recover(args) -> None:
+    """Rebuilds the training weights of the stage a committed ONNX file was
+    exported from (`exported`), so that training can go on from the committed
+    model once its runs are gone.
+
+    The export fuses each convolution with its batch norm (W' = W*g/s,
+    b' = beta - g*m/s); g and W cannot be told apart again, so the rebuilt
+    model takes W' as its convolution and a batch norm that gives back the
+    fused function exactly in eval mode: with m and v the mean and variance
+    of the convolution's output over training images, running statistics
+    (m, v), weight sqrt(v + eps) and bias b' + m. The same choice keeps train
+    mode, which normalises with batch statistics, close to it. The rebuilt
+    model is checked against the ONNX file in onnxruntime; the optimiser's
+    state is not recoverable, so the next stage starts a fresh schedule, as
+    every stage does."""
+    offline_env()
+    import ast
+
+    import cv2
+    import numpy as np
+    import onnx
+    import onnxruntime as ort
+    import torch
+    from onnx import numpy_helper
+    from ultralytics.nn.modules import Conv
+    from ultralytics.nn.tasks import DetectionModel, SegmentationModel
+
+    for which in args.models:
+        spec = model_spec(which)
+        onnx_path = MODELS / f"{spec['name']}.onnx"
+        run = run_dir(spec, spec["exported"])
+        last = run / "weights" / "last.pt"
+        if last.exists() and not (run / RECOVERED).exists():
+            raise SystemExit(f"{last}: a trained run of stage {spec['exported']} exists; recover replaces only its own")
+        proto = onnx.load(str(onnx_path))
+        meta = {p.key: p.value for p in proto.metadata_props}
+        names = ast.literal_eval(meta["names"])
+        fused = {i.name: torch.from_numpy(numpy_helper.to_array(i).copy()) for i in proto.graph.initializer}
+        kind = SegmentationModel if spec["cfg"].endswith("-seg.yaml") else DetectionModel
+        torch.manual_seed(SEED)
+        model = kind(spec["cfg"], nc=len(names), verbose=False).float().eval()
+        model.names = names
+
+        # Every state entry must come from the file: straight (plain
+        # convolutions, the head's last layers, DFL, the mask prototypes'
+        # upsampling), or from a fused convolution (conv + bn).
+        state = model.state_dict()
+        convs = {name: m for name, m in model.named_modules() if isinstance(m, Conv) and hasattr(m, "bn")}
+        taken, missing = set(), []
+        with torch.no_grad():
+            for name, m in convs.items():
+                w, b = fused.get(f"{name}.conv.weight"), fused.get(f"{name}.conv.bias")
+                if w is None or b is None or w.shape != m.conv.weight.shape:
+                    missing.append(name)
+                    continue
+                m.conv.weight.copy_(w)
+                # The fused function exactly, before calibration: bn(z) = z + b'.
+                m.bn.running_mean.zero_()
+                m.bn.running_var.fill_(1.0)
+                m.bn.weight.fill_((1.0 + m.bn.eps) ** 0.5)
+                m.bn.bias.copy_(b)
+                taken.update(f"{name}.{k}" for k in ("conv.weight", "bn.weight", "bn.bias", "bn.running_mean",
+                                                     "bn.running_var", "bn.num_batches_tracked"))
+            for key, t in state.items():
+                if key in taken:
+                    continue
+                if key in fused and fused[key].shape == t.shape:
+                    t.copy_(fused[key])
+                    taken.add(key)
+                elif not key.endswith("num_batches_tracked"):
+                    missing.append(key)
+        if missing:
+            raise SystemExit(f"{onnx_path}: no fused weights for {len(missing)} entries of {spec['cfg']}, "
+                             f"e.g. {missing[:5]}")
+
+        # Batch-norm statistics from the training images the stage saw.
+        size = spec["imgsz"]
+        images = sorted((work_dir() / "data" / spec["data"] / "images" / "train").glob("*.png"))[:CALIBRATION_IMAGES]
+        if not images:
+            raise SystemExit(f"no training images under {work_dir() / 'data' / spec['data']}: run `dataset` first")
+        batch = torch.from_numpy(np.concatenate([letterbox(cv2.imread(str(p))[:, :, ::-1], size)[0] for p in images]))
+        sums = {name: [0.0, 0.0, 0] for name in convs}
+        hooks = []
+        for name, m in convs.items():
+            def hook(_mod, _inp, out, acc=sums[name]):
+                z = out.double()
+                acc[0] = acc[0] + z.sum(dim=(0, 2, 3))
+                acc[1] = acc[1] + (z * z).sum(dim=(0, 2, 3))
+                acc[2] += z.shape[0] * z.shape[2] * z.shape[3]
+            hooks.append(m.conv.register_forward_hook(hook))
+        with torch.no_grad():
+            for i in range(0, len(batch), 16):
+                model(batch[i:i + 16])
+        for h in hooks:
+            h.remove()
+        with torch.no_grad():
+            for name, m in convs.items():
+                s, ss, n = sums[name]
+                mean = s / n
+                var = (ss / n - mean * mean).clamp(min=0.0)
+                bias = m.bn.bias.double().clone()
+                m.bn.running_mean.copy_(mean.float())
+                m.bn.running_var.copy_(var.float())
+                m.bn.weight.copy_((var + m.bn.eps).sqrt().float())
+                m.bn.bias.copy_((bias + mean).float())
+
+        # The rebuilt model must compute what the ONNX file computes.
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = 1
+        sess = ort.InferenceSession(str(onnx_path), so, providers=["CPUExecutionProvider"])
+        worst = 0.0
+        with torch.no_grad():
+            for x in batch[:8]:
+                want = sess.run(None, {sess.get_inputs()[0].name: x[None].numpy()})
+                # eval mode: (output0, raw) for detect, ((output0, protos), raw) for seg
+                got = model(x[None])[0]
+                got = list(got) if isinstance(got, (tuple, list)) else [got]
+                for w, g in zip(want, got):
+                    worst = max(worst, float(np.abs(w - g.numpy()).max() / max(1.0, np.abs(w).max())))
+        if worst > 1e-4:
+            raise SystemExit(f"{onnx_path}: the rebuilt model differs from the file by {worst:.2e} (relative)")
+
+        last.parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"model": model, "train_args": {"data": str(work_dir() / "data" / spec["data"] / "data.yaml"),
+                                                   "imgsz": size, "task": meta.get("task")}}, last)
+        record = {"onnx": str(onnx_path.relative_to(REPO)),
+                  "onnx_sha256": hashlib.sha256(onnx_path.read_bytes()).hexdigest(),
+                  "calibration_images": len(images), "max_relative_difference": worst}
+        (run / RECOVERED).write_text(json.dumps(record, indent=2) + "\n")
+        log(f"{spec['name']} stage {spec['exported']}: recovered from {onnx_path.name} into {last} "
+            f"(largest relative difference to onnxruntime {worst:.1e})")
 
 
 def step_train(args) -> None:
@@ -127,7 +275,12 @@ def step_train(args) -> None:
 
     for which in args.models:
         spec = model_spec(which)
+        # Stages before a recovered one are in its weights already.
+        recovered = run_dir(spec, spec["exported"]) / RECOVERED
+        first = spec["exported"] if recovered.exists() else 1
         for stage, epochs in enumerate(spec["stages"], start=1):
+            if stage < first:
+                continue
             run = run_dir(spec, stage)
             last = run / "weights" / "last.pt"
             if stage_done(run, epochs) and not args.restart:
@@ -359,7 +512,7 @@ def vehicle_boxes(session, rgb, size, seg=False, conf=0.5, iou=0.7):
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("step", choices=["dataset", "train", "val", "export", "check", "all"])
+    p.add_argument("step", choices=["dataset", "recover", "train", "val", "export", "check", "all"])
     p.add_argument("--models", nargs="+", default=["vehicle", "tire"], choices=["vehicle", "tire"])
     p.add_argument("--scenes", type=int, default=SCENES)
     p.add_argument("--restart", action="store_true", help="train from scratch even if a run exists")

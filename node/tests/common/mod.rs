@@ -101,15 +101,12 @@ pub fn runtime() -> &'static Runtime {
     })
 }
 
-/// The committed vehicle detector.
+/// The committed vehicle detector, or the one `$DECKWATCH_TEST_VEHICLE_MODEL`
+/// names (to compare a candidate with it on the same checks).
 pub fn vehicle_model() -> YoloModel {
-    YoloModel::load(
-        runtime(),
-        &repo().join("models/vehicle-det.onnx"),
-        Task::Detect,
-        1,
-    )
-    .unwrap()
+    let path = std::env::var_os("DECKWATCH_TEST_VEHICLE_MODEL")
+        .map_or_else(|| repo().join("models/vehicle-det.onnx"), PathBuf::from);
+    YoloModel::load(runtime(), &path, Task::Detect, 1).unwrap()
 }
 
 /// The committed tire segmenter.
