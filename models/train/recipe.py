@@ -170,8 +170,12 @@ def step_recover(args) -> None:
         last = run / "weights" / "last.pt"
         if last.exists() and not (run / RECOVERED).exists():
             raise SystemExit(f"{last}: a trained run of stage {spec['exported']} exists; recover replaces only its own")
+        if not onnx_path.is_file():
+            raise SystemExit(f"{onnx_path}: no such model to recover from")
         proto = onnx.load(str(onnx_path))
         meta = {p.key: p.value for p in proto.metadata_props}
+        if "names" not in meta:
+            raise SystemExit(f"{onnx_path}: no class names in its metadata (not an ultralytics export)")
         names = ast.literal_eval(meta["names"])
         fused = {i.name: torch.from_numpy(numpy_helper.to_array(i).copy()) for i in proto.graph.initializer}
         kind = SegmentationModel if spec["cfg"].endswith("-seg.yaml") else DetectionModel
