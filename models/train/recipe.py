@@ -121,10 +121,7 @@ def final_weights(spec: dict) -> Path:
 
 
 def stage_done(run: Path, epochs: int) -> bool:
-    """A stage is done when its results table has all its epochs, or when its
-    weights were recovered from its export (`recover`)."""
-    if (run / RECOVERED).exists():
-        return True
+    """A stage is done when its results table has all its epochs."""
     results = run / "results.csv"
     if not results.exists():
         return False
@@ -157,7 +154,6 @@ def step_recover(args) -> None:
     import cv2
     import numpy as np
     import onnx
-    import onnxruntime as ort
     import torch
     from onnx import numpy_helper
     from ultralytics.nn.modules import Conv
@@ -193,8 +189,7 @@ def step_recover(args) -> None:
             for name, m in convs.items():
                 w, b = fused.get(f"{name}.conv.weight"), fused.get(f"{name}.conv.bias")
                 if w is None or b is None or w.shape != m.conv.weight.shape:
-                    missing.append(name)
-                    continue
+                    continue  # its state entries stay untaken: missing below
                 m.conv.weight.copy_(w)
                 # The fused function exactly, before calibration: bn(z) = z + b'.
                 m.bn.running_mean.zero_()
@@ -247,9 +242,7 @@ def step_recover(args) -> None:
                 m.bn.bias.copy_((bias + mean).float())
 
         # The rebuilt model must compute what the ONNX file computes.
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = 1
-        sess = ort.InferenceSession(str(onnx_path), so, providers=["CPUExecutionProvider"])
+        sess = ort_session(onnx_path)
         worst = 0.0
         with torch.no_grad():
             for x in batch[:8]:
@@ -279,9 +272,11 @@ def step_train(args) -> None:
 
     for which in args.models:
         spec = model_spec(which)
-        # Stages before a recovered one are in its weights already.
-        recovered = run_dir(spec, spec["exported"]) / RECOVERED
-        first = spec["exported"] if recovered.exists() else 1
+        # A recovered stage and those before it are in its weights already.
+        first = 1
+        if (run_dir(spec, spec["exported"]) / RECOVERED).exists():
+            first = spec["exported"] + 1
+            log(f"{spec['name']}: stages 1-{spec['exported']} recovered from the committed model")
         for stage, epochs in enumerate(spec["stages"], start=1):
             if stage < first:
                 continue
@@ -350,6 +345,15 @@ def step_export(args) -> None:
 
 
 # ---------------------------------------------------------------- check step
+
+
+def ort_session(path: Path):
+    """An onnxruntime CPU session with one intra-op thread (the node's setting)."""
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
 
 
 def letterbox(rgb, size):
@@ -424,7 +428,6 @@ def nms(boxes, scores, iou):
 def step_check(args) -> None:
     import cv2
     import numpy as np
-    import onnxruntime as ort
 
     sim = sim_binary()
     renders = work_dir() / "check"
@@ -434,10 +437,8 @@ def step_check(args) -> None:
         if not (out / "truth.csv").exists():
             subprocess.run([str(sim), "render", "--scenario", scen, "--cameras", ",".join(map(str, cams)),
                             "--out", str(out)], check=True)
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    veh = ort.InferenceSession(str(MODELS / "vehicle-det.onnx"), so, providers=["CPUExecutionProvider"])
-    tire = ort.InferenceSession(str(MODELS / "tire-seg.onnx"), so, providers=["CPUExecutionProvider"])
+    veh = ort_session(MODELS / "vehicle-det.onnx")
+    tire = ort_session(MODELS / "tire-seg.onnx")
     vsize, tsize = VEHICLE["imgsz"], TIRE["imgsz"]
     results = {}
     for scen, cams in jobs:
