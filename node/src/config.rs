@@ -97,7 +97,9 @@ impl Default for DetectSection {
 /// `max_cosine_distance` is a cosine distance in [0, 2]: the thesis's
 /// value of 2 accepts every appearance and so disables appearance gating;
 /// 0.3 (the default) separates the built-in colour descriptor of two
-/// trucks while keeping one truck's frames together.
+/// trucks while keeping one truck's frames together. `recover_age` and
+/// `union_iou` are this tracker's additions to the paper's (see
+/// [`crate::track::deepsort`]); 0 turns either off.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackSection {
@@ -107,6 +109,9 @@ pub struct TrackSection {
     pub max_age: u32,
     pub n_init: u32,
     pub iou_max_age: u32,
+    pub recover_age: u32,
+    pub union_iou: f32,
+    pub duplicate_iou: f32,
 }
 
 impl Default for TrackSection {
@@ -119,6 +124,9 @@ impl Default for TrackSection {
             max_age: d.max_age,
             n_init: d.n_init,
             iou_max_age: d.iou_max_age,
+            recover_age: d.recover_age,
+            union_iou: d.union_iou,
+            duplicate_iou: d.duplicate_iou,
         }
     }
 }
@@ -560,6 +568,14 @@ impl NodeConfig {
                 format!("{} is not in [0, 1]", t.max_iou_distance),
             );
         }
+        for (key, v) in [
+            ("track.union_iou", t.union_iou),
+            ("track.duplicate_iou", t.duplicate_iou),
+        ] {
+            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                return bad(key, format!("{v} is not in [0, 1]"));
+            }
+        }
         if t.n_init == 0 {
             return bad("track.n_init", "must be at least 1".into());
         }
@@ -804,6 +820,9 @@ impl NodeConfig {
                 max_age: t.max_age,
                 n_init: t.n_init,
                 iou_max_age: t.iou_max_age,
+                recover_age: t.recover_age,
+                union_iou: t.union_iou,
+                duplicate_iou: t.duplicate_iou,
             },
             crop_margin: self.tires.crop_margin,
             edge_snap: (self.tires.edge_snap_reach > 0.0).then(|| EdgeSnap {
@@ -896,6 +915,7 @@ onnxruntime = "libort.so"
                 "tires.hidden_sigma_factor",
             ),
             ("[track]\niou_max_age = 11\n", "track.iou_max_age"),
+            ("[track]\nunion_iou = 1.5\n", "track.union_iou"),
             (
                 "[tires]\nocclusion_probe_px = -1\n",
                 "tires.occlusion_probe_px",

@@ -587,8 +587,9 @@ impl Perception {
                 tires: obs,
             });
         }
-        let live_ids: Vec<u64> = self.tracker.tracks().iter().map(|tr| tr.id).collect();
-        self.tire_tracks.retain(|id, _| live_ids.contains(id));
+        // A lost track may be recovered: its tires keep their ids.
+        let tracker = &self.tracker;
+        self.tire_tracks.retain(|&id, _| tracker.knows(id));
 
         msg.vehicles = vehicles;
         msg.timings_ms = t;

@@ -4,8 +4,9 @@
 //! camera (rendered with sway, H.264-encoded and decoded): each truck keeps
 //! one track id while it is in view (no identity switches), and no track
 //! confirmed on something that is not a vehicle lasts more than `n_init`
-//! frames. The truth of a track's box is the vehicle most of its pixels
-//! belong to in the render's id buffer. Long (13 scenarios × 16 cameras):
+//! frames. The truth of a track's box is, of the vehicles covering a
+//! fifth of it in the render's id buffer, the one whose visible extent it
+//! fits best. Long (13 scenarios × 16 cameras):
 //! run with `--ignored`; `SCENARIOS=t08,t09` and `CAMERAS=4,6` restrict it.
 
 mod common;
@@ -23,9 +24,45 @@ use deckwatch_sim::render::Image;
 use deckwatch_sim::scenario::Scenario;
 use deckwatch_sim::scene::{vehicles_at, DEFAULT_SWAY_DEG};
 
-/// The scripted vehicle (motion index) most pixels of `b` show, if any
-/// covers a fifth of the box.
-fn truth_of(image: &Image, present: &[usize], b: &BoxXyxy) -> Option<usize> {
+/// Each present vehicle's visible extent in the render's id buffer:
+/// (motion index, bounding box of its pixels).
+fn visible_extents(image: &Image, present: &[usize]) -> Vec<(usize, BoxXyxy)> {
+    let mut ext: HashMap<usize, BoxXyxy> = HashMap::new();
+    for y in 0..720 {
+        for x in 0..1280 {
+            if let Some((v, _)) = decode_id(image.id[y * 1280 + x]) {
+                if let Some(&m) = present.get(v) {
+                    let (xf, yf) = (x as f32, y as f32);
+                    let e = ext.entry(m).or_insert(BoxXyxy {
+                        x1: xf,
+                        y1: yf,
+                        x2: xf + 1.0,
+                        y2: yf + 1.0,
+                    });
+                    e.x1 = e.x1.min(xf);
+                    e.y1 = e.y1.min(yf);
+                    e.x2 = e.x2.max(xf + 1.0);
+                    e.y2 = e.y2.max(yf + 1.0);
+                }
+            }
+        }
+    }
+    let mut ext: Vec<_> = ext.into_iter().collect();
+    ext.sort_by_key(|e| e.0);
+    ext
+}
+
+/// The scripted vehicle (motion index) box `b` is on: of the vehicles
+/// that cover a fifth of the box, the one whose visible extent it fits
+/// best (IoU). Not the one most of its pixels show: a box that fits a
+/// truck half hidden behind a nearer one holds more of the nearer one's
+/// pixels than of its own.
+fn truth_of(
+    image: &Image,
+    present: &[usize],
+    extents: &[(usize, BoxXyxy)],
+    b: &BoxXyxy,
+) -> Option<usize> {
     let mut votes: HashMap<usize, usize> = HashMap::new();
     let (x0, y0) = (b.x1.max(0.0) as usize, b.y1.max(0.0) as usize);
     let (x1, y1) = (
@@ -43,10 +80,11 @@ fn truth_of(image: &Image, present: &[usize], b: &BoxXyxy) -> Option<usize> {
             }
         }
     }
-    votes
-        .into_iter()
-        .max_by_key(|&(m, c)| (c, std::cmp::Reverse(m)))
-        .filter(|&(_, c)| c * 5 >= n)
+    extents
+        .iter()
+        .filter(|(m, _)| votes.get(m).is_some_and(|&c| c * 5 >= n))
+        .map(|(m, e)| (*m, e.iou(b)))
+        .max_by(|a, c| a.1.total_cmp(&c.1).then(c.0.cmp(&a.0)))
         .map(|(m, _)| m)
 }
 
@@ -81,12 +119,13 @@ fn run(scenario: &str, cam: u32) -> Outcome {
         let feats = emb.embed(&img, &dets.iter().map(|d| d.bbox).collect::<Vec<_>>());
         let inputs = TrackInput::from_detections(&dets, feats);
         tracker.update(&inputs);
+        let extents = visible_extents(&image, &present);
         for t in tracker.tracks() {
             if t.state != TrackState::Confirmed || t.time_since_update != 0 {
                 continue;
             }
             seen.insert(t.id);
-            match truth_of(&image, &present, &t.bbox) {
+            match truth_of(&image, &present, &extents, &t.bbox) {
                 Some(m) => {
                     phantom_run.remove(&t.id);
                     let prev = *owner.entry(m).or_insert(t.id);
@@ -146,6 +185,9 @@ fn every_truck_keeps_one_track_on_every_scenario_and_camera() {
                     o.switches.len(),
                     o.phantoms.len()
                 );
+                for line in o.switches.iter().chain(&o.phantoms) {
+                    eprintln!("  {line}");
+                }
                 results.lock().unwrap().push(o);
             });
         }

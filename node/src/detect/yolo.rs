@@ -358,10 +358,15 @@ impl BoxXyxy {
         (self.x2 - self.x1).max(0.0) * (self.y2 - self.y1).max(0.0)
     }
 
-    pub fn iou(&self, o: &BoxXyxy) -> f32 {
+    /// The area the two boxes share.
+    pub fn intersection(&self, o: &BoxXyxy) -> f32 {
         let w = (self.x2.min(o.x2) - self.x1.max(o.x1)).max(0.0);
         let h = (self.y2.min(o.y2) - self.y1.max(o.y1)).max(0.0);
-        let inter = w * h;
+        w * h
+    }
+
+    pub fn iou(&self, o: &BoxXyxy) -> f32 {
+        let inter = self.intersection(o);
         inter / (self.area() + o.area() - inter).max(1e-9)
     }
 }

@@ -25,12 +25,40 @@
 //! (on `t07` camera 6 the detection was 14–20 beyond the χ²(4) gate of
 //! 9.5 at IoU 0.45–0.5); missed two frames in a row there, the track was
 //! lost and the truck started a second one.
+//!
+//! Two additions to the paper, both for two trucks of one paint passing
+//! each other on `t08`–`t11` (measured in `node/README.md`):
+//!
+//! - *Recovery.* A confirmed track missed for more than `max_age` frames
+//!   is not forgotten at once but kept, still predicting, for
+//!   `recover_age` more frames. A newly confirmed track takes over the id
+//!   of a kept track, or of a confirmed one that has gone unmatched since
+//!   before the new one began, when its centre lies inside that track's
+//!   χ²(2) 95 % gate and its appearance within `max_cosine_distance`
+//!   (optimal assignment, nearest first); appearance is not asked of a
+//!   box mostly covered by another vehicle's, whose colours it shows. A
+//!   truck hidden behind the other for 80 frames, one at the far end of
+//!   the view whose score hovers at the confidence threshold, or one
+//!   entering fast at the frame's edge (its box cut, the filter's
+//!   velocity wrong) then keeps its id; Deep SORT alone starts a new one
+//!   each time. `recover_age` 0 is the paper's tracker.
+//! - *Unions and duplicates.* A detection whose box is, to IoU
+//!   `union_iou`, the hull of two other detections that are not one box
+//!   (IoU of the two at most ½) is two vehicles boxed as one (on `t08`
+//!   camera 10 the detector boxes both trucks together besides each
+//!   alone); then, of two detections overlapping by more than
+//!   `duplicate_iou`, the lower-scored is dropped (the far truck cut by
+//!   the top of the frame is boxed twice, at IoU 0.64–0.68, under NMS's
+//!   0.7, on `t09` and `t10` camera 7). Dropped detections neither match
+//!   a track nor start one. The union test comes first: NMS at
+//!   `duplicate_iou` would keep the union box and drop a truck's own.
+//!   0 turns either off.
 
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
 
 use super::appearance::cosine_distance;
-use super::kalman::{corners, xyah, Gaussian, GATE_CHI2_4};
+use super::kalman::{corners, xyah, Gaussian, Measurement, GATE_CHI2_2, GATE_CHI2_4};
 use crate::detect::yolo::{BoxXyxy, Detection};
 
 /// Deep SORT's parameters (thesis and paper defaults, except
@@ -45,6 +73,15 @@ pub struct DeepSortParams {
     /// Confirmed tracks missed for at most this many frames take part in
     /// the IoU matching (see the module docs).
     pub iou_max_age: u32,
+    /// Frames a track lost after `max_age` is kept for a new track to
+    /// take its id over (0: none; see the module docs).
+    pub recover_age: u32,
+    /// A detection this close (IoU) to the hull of two others is dropped
+    /// (0: none; see the module docs).
+    pub union_iou: f32,
+    /// A detection overlapping a better-scored one by more than this
+    /// (IoU) is dropped (0: none; see the module docs).
+    pub duplicate_iou: f32,
 }
 
 impl Default for DeepSortParams {
@@ -56,6 +93,9 @@ impl Default for DeepSortParams {
             max_age: 10,
             n_init: 3,
             iou_max_age: 3,
+            recover_age: 90,
+            union_iou: 0.85,
+            duplicate_iou: 0.6,
         }
     }
 }
@@ -143,6 +183,19 @@ impl Track {
             .map(|g| cosine_distance(g, f))
             .fold(2.0, f32::min)
     }
+
+    /// The smallest appearance distance between two tracks' galleries (0
+    /// when either has none: appearance unknown).
+    fn gallery_cost(&self, other: &Track) -> f32 {
+        if self.gallery.is_empty() || other.gallery.is_empty() {
+            return 0.0;
+        }
+        other
+            .gallery
+            .iter()
+            .map(|f| self.appearance_cost(f))
+            .fold(2.0, f32::min)
+    }
 }
 
 /// The tracker's state across frames.
@@ -150,6 +203,8 @@ impl Track {
 pub struct DeepSort {
     pub params: DeepSortParams,
     tracks: Vec<Track>,
+    /// Confirmed tracks past `max_age`, kept for recovery.
+    lost: Vec<Track>,
     next_id: u64,
 }
 
@@ -213,6 +268,7 @@ impl DeepSort {
         Self {
             params,
             tracks: Vec::new(),
+            lost: Vec::new(),
             next_id: 1,
         }
     }
@@ -222,18 +278,26 @@ impl DeepSort {
         &self.tracks
     }
 
+    /// Whether track `id` is live or kept for recovery (its id may still
+    /// be reported).
+    pub fn knows(&self, id: u64) -> bool {
+        self.tracks.iter().chain(&self.lost).any(|t| t.id == id)
+    }
+
     /// One frame: predict, associate `detections`, update, start and end
     /// tracks. Afterwards each track's `detection` names the detection it
     /// was matched to in this frame, if any.
     pub fn update(&mut self, detections: &[TrackInput]) {
-        for t in &mut self.tracks {
+        for t in self.tracks.iter_mut().chain(&mut self.lost) {
             t.filter.predict();
             t.age += 1;
             t.time_since_update += 1;
             t.detection = None;
         }
         let p = self.params;
-        let all_dets: Vec<usize> = (0..detections.len()).collect();
+        let kept = p.max_age.saturating_add(p.recover_age);
+        self.lost.retain(|t| t.time_since_update <= kept);
+        let all_dets = kept_detections(detections, &p);
         let confirmed: Vec<usize> = (0..self.tracks.len())
             .filter(|&k| self.tracks[k].state == TrackState::Confirmed)
             .collect();
@@ -317,6 +381,7 @@ impl DeepSort {
         matches.extend(m);
 
         let mut matched = vec![false; self.tracks.len()];
+        let mut confirmed_now = Vec::new();
         for &(k, d) in &matches {
             matched[k] = true;
             let det = &detections[d];
@@ -339,13 +404,19 @@ impl DeepSort {
             }
             if t.state == TrackState::Tentative && t.hits >= p.n_init {
                 t.state = TrackState::Confirmed;
+                confirmed_now.push(k);
             }
         }
         for (k, t) in self.tracks.iter_mut().enumerate() {
             if matched[k] {
                 continue;
             }
-            if t.state == TrackState::Tentative || t.time_since_update > p.max_age {
+            if t.state == TrackState::Confirmed && t.time_since_update > p.max_age {
+                if p.recover_age > 0 {
+                    self.lost.push(t.clone());
+                }
+                t.state = TrackState::Deleted;
+            } else if t.state == TrackState::Tentative {
                 t.state = TrackState::Deleted;
             }
         }
@@ -354,6 +425,7 @@ impl DeepSort {
             let mut class_votes = vec![0; det.class + 1];
             class_votes[det.class] = 1;
             let state = if p.n_init <= 1 {
+                confirmed_now.push(self.tracks.len());
                 TrackState::Confirmed
             } else {
                 TrackState::Tentative
@@ -377,8 +449,152 @@ impl DeepSort {
             });
             self.next_id += 1;
         }
+        self.recover(&confirmed_now);
         self.tracks.retain(|t| t.state != TrackState::Deleted);
     }
+
+    /// Tracks confirmed in this update (indices into `tracks`) take over
+    /// the ids of tracks they may continue: kept lost ones, and confirmed
+    /// ones unmatched since before the new one began (see the module docs).
+    fn recover(&mut self, confirmed_now: &[usize]) {
+        if confirmed_now.is_empty() || self.params.recover_age == 0 {
+            return;
+        }
+        let p = self.params;
+        // Candidates: (live?, index).
+        let cands: Vec<(bool, usize)> = (0..self.tracks.len())
+            .filter(|&k| {
+                let t = &self.tracks[k];
+                t.state == TrackState::Confirmed
+                    && t.time_since_update > 0
+                    && !confirmed_now.contains(&k)
+            })
+            .map(|k| (true, k))
+            .chain((0..self.lost.len()).map(|l| (false, l)))
+            .collect();
+        if cands.is_empty() {
+            return;
+        }
+        // Where each other vehicle seen since the new track began is now
+        // (its box, or its filter's when missed this frame).
+        let covered = |k: usize| {
+            let t = &self.tracks[k];
+            self.tracks.iter().enumerate().any(|(j, o)| {
+                let b = if o.time_since_update == 0 {
+                    o.bbox
+                } else {
+                    o.predicted_box()
+                };
+                j != k
+                    && o.state == TrackState::Confirmed
+                    && o.time_since_update < t.age
+                    && b.intersection(&t.bbox) > 0.5 * t.bbox.area()
+            })
+        };
+        let cost: Vec<f32> = confirmed_now
+            .iter()
+            .flat_map(|&k| cands.iter().map(move |&c| (k, c)))
+            .map(|(k, (live, i))| {
+                let t = &self.tracks[k];
+                let old = if live { &self.tracks[i] } else { &self.lost[i] };
+                // The old track must have been unseen since before the new
+                // one began: otherwise they are two vehicles.
+                if old.time_since_update < t.age {
+                    return INFEASIBLE;
+                }
+                let z: Measurement = xyah(t.bbox.x1, t.bbox.y1, t.bbox.x2, t.bbox.y2);
+                let d = old.filter.centre_distance(&z);
+                // A box mostly covered by another vehicle's shows that
+                // vehicle's colours: appearance says nothing then.
+                if d > GATE_CHI2_2 || (!covered(k) && t.gallery_cost(old) > p.max_cosine_distance) {
+                    INFEASIBLE
+                } else {
+                    d as f32
+                }
+            })
+            .collect();
+        let cols: Vec<usize> = (0..cands.len()).collect();
+        let (m, _, _) = min_cost_matching(&cost, confirmed_now, &cols, GATE_CHI2_2 as f32);
+        let mut taken_lost: Vec<usize> = Vec::new();
+        for (k, c) in m {
+            let (live, i) = cands[c];
+            let old = if live {
+                self.tracks[i].state = TrackState::Deleted;
+                self.tracks[i].clone()
+            } else {
+                taken_lost.push(i);
+                self.lost[i].clone()
+            };
+            let t = &mut self.tracks[k];
+            t.id = old.id;
+            t.hits += old.hits;
+            let mut gallery = old.gallery;
+            gallery.append(&mut t.gallery);
+            let excess = gallery.len().saturating_sub(p.nn_budget.max(1));
+            gallery.drain(..excess);
+            t.gallery = gallery;
+            if t.class_votes.len() < old.class_votes.len() {
+                t.class_votes.resize(old.class_votes.len(), 0);
+            }
+            for (v, o) in t.class_votes.iter_mut().zip(&old.class_votes) {
+                *v += o;
+            }
+        }
+        taken_lost.sort_unstable();
+        for l in taken_lost.into_iter().rev() {
+            self.lost.remove(l);
+        }
+    }
+}
+
+/// The detections the tracker takes (indices): not the hull of two others
+/// (`union_iou`), and not overlapping a better-scored one by more than
+/// `duplicate_iou` (see the module docs).
+fn kept_detections(dets: &[TrackInput], p: &DeepSortParams) -> Vec<usize> {
+    let mut kept: Vec<usize> = (0..dets.len())
+        .filter(|&d| !is_union(dets, d, p.union_iou))
+        .collect();
+    if p.duplicate_iou > 0.0 {
+        let mut by_score = kept.clone();
+        by_score.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
+        let mut chosen: Vec<usize> = Vec::new();
+        for d in by_score {
+            if chosen
+                .iter()
+                .all(|&c| dets[c].bbox.iou(&dets[d].bbox) <= p.duplicate_iou)
+            {
+                chosen.push(d);
+            }
+        }
+        kept.retain(|d| chosen.contains(d));
+    }
+    kept
+}
+
+/// Whether detection `d` is the hull of two other detections to IoU
+/// `min_iou` (see the module docs).
+fn is_union(dets: &[TrackInput], d: usize, min_iou: f32) -> bool {
+    if min_iou <= 0.0 {
+        return false;
+    }
+    let b = &dets[d].bbox;
+    let others: Vec<&BoxXyxy> = dets
+        .iter()
+        .enumerate()
+        .filter(|&(j, o)| j != d && o.bbox.iou(b) < min_iou)
+        .map(|(_, o)| &o.bbox)
+        .collect();
+    others.iter().enumerate().any(|(i, x)| {
+        others[i + 1..].iter().any(|y| {
+            let hull = BoxXyxy {
+                x1: x.x1.min(y.x1),
+                y1: x.y1.min(y.y1),
+                x2: x.x2.max(y.x2),
+                y2: x.y2.max(y.y2),
+            };
+            x.iou(y) <= 0.5 && hull.iou(b) >= min_iou
+        })
+    })
 }
 
 #[cfg(test)]
@@ -464,9 +680,12 @@ mod tests {
             class: 0,
             feature: vec![1.0, 0.0, 0.0, 0.0],
         };
-        for iou_max_age in [1, 3] {
+        // (iou_max_age, recover_age): the paper's tracker, with recovery,
+        // with the IoU matching of confirmed tracks missed up to 3 frames.
+        for (iou_max_age, recover_age) in [(1, 0), (1, 90), (3, 0)] {
             let mut ds = DeepSort::new(DeepSortParams {
                 iou_max_age,
+                recover_age,
                 ..DeepSortParams::default()
             });
             for k in 0..6 {
@@ -478,7 +697,7 @@ mod tests {
                 ds.update(&[entering(k)]);
             }
             let ids: Vec<u64> = ds.tracks().iter().map(|t| t.id).collect();
-            if iou_max_age == 1 {
+            if (iou_max_age, recover_age) == (1, 0) {
                 // The paper's rule: the gate fails, a second track starts.
                 assert!(ids.len() > 1, "iou_max_age 1: tracks {ids:?}");
             } else {
@@ -513,6 +732,215 @@ mod tests {
             ds.update(&[]);
         }
         assert!(ds.tracks().is_empty());
+    }
+
+    #[test]
+    fn a_track_lost_longer_than_max_age_is_recovered_with_its_id() {
+        // A truck hidden for 40 frames (> max_age 10) comes back near where
+        // it was heading; a second one of another colour elsewhere gets a
+        // new id.
+        let mut ds = DeepSort::new(DeepSortParams::default());
+        for k in 0..10 {
+            ds.update(&[det(100.0 + 2.0 * k as f32, 300.0, 0)]);
+        }
+        assert_eq!(confirmed(&ds), vec![(1, 0)]);
+        for _ in 0..40 {
+            ds.update(&[]);
+        }
+        assert!(ds.tracks().is_empty() && ds.knows(1));
+        for k in 50..56 {
+            ds.update(&[
+                det(100.0 + 2.0 * k as f32, 300.0, 0),
+                det(900.0, 500.0 - 3.0 * k as f32, 1),
+            ]);
+        }
+        let mut c = confirmed(&ds);
+        c.sort();
+        assert_eq!(c[0], (1, 0), "{c:?}");
+        assert!(c[1].0 > 2 && c[1].1 == 1, "{c:?}");
+        // The paper's tracker: a new id.
+        let mut ds = DeepSort::new(DeepSortParams {
+            recover_age: 0,
+            ..DeepSortParams::default()
+        });
+        for k in (0..10).chain(50..56) {
+            if k == 50 {
+                for _ in 0..40 {
+                    ds.update(&[]);
+                }
+            }
+            ds.update(&[det(100.0 + 2.0 * k as f32, 300.0, 0)]);
+        }
+        assert!(confirmed(&ds)[0].0 > 1 && !ds.knows(1));
+    }
+
+    #[test]
+    fn a_lost_track_is_not_recovered_far_from_its_path_nor_in_another_colour() {
+        for (x, colour) in [(700.0, 0), (120.0, 1)] {
+            let mut ds = DeepSort::new(DeepSortParams::default());
+            for k in 0..10 {
+                ds.update(&[det(100.0 + 2.0 * k as f32, 300.0, 0)]);
+            }
+            for _ in 0..15 {
+                ds.update(&[]);
+            }
+            for k in 0..4 {
+                ds.update(&[det(x + 2.0 * k as f32, 300.0, colour)]);
+            }
+            assert!(confirmed(&ds)[0].0 > 1, "x {x}, colour {colour}");
+        }
+        // Kept no longer than recover_age.
+        let mut ds = DeepSort::new(DeepSortParams::default());
+        for k in 0..10 {
+            ds.update(&[det(100.0, 300.0, 0)]);
+            assert!(k < 2 || ds.knows(1));
+        }
+        for _ in 0..=(10 + 90) {
+            ds.update(&[]);
+        }
+        assert!(!ds.knows(1));
+    }
+
+    #[test]
+    fn a_box_around_two_vehicles_is_dropped_but_a_vehicle_over_another_is_kept() {
+        let b = |x1: f32, y1: f32, x2: f32, y2: f32, colour: usize| TrackInput {
+            bbox: BoxXyxy { x1, y1, x2, y2 },
+            ..det(0.0, 0.0, colour)
+        };
+        // t08 camera 10, frame 827: the far truck, the near truck, both.
+        let dets = [
+            b(45.0, 68.0, 595.0, 319.0, 0),
+            b(10.0, 68.0, 586.0, 736.0, 0),
+            b(5.0, 286.0, 573.0, 723.0, 0),
+        ];
+        let p = DeepSortParams::default().union_iou;
+        assert!(is_union(&dets, 1, p));
+        assert!(!is_union(&dets, 0, p) && !is_union(&dets, 2, p));
+        assert!(!is_union(&dets, 1, 0.0));
+        // Two boxes that overlap by more than half are not two vehicles.
+        let dets = [
+            b(0.0, 0.0, 100.0, 100.0, 0),
+            b(0.0, 0.0, 100.0, 90.0, 0),
+            b(0.0, 10.0, 100.0, 100.0, 0),
+        ];
+        assert!(!is_union(&dets, 0, p));
+        let mut ds = DeepSort::new(DeepSortParams::default());
+        for _ in 0..4 {
+            ds.update(&[
+                b(45.0, 68.0, 595.0, 319.0, 0),
+                b(10.0, 68.0, 586.0, 736.0, 1),
+                b(5.0, 286.0, 573.0, 723.0, 2),
+            ]);
+        }
+        let mut dets: Vec<usize> = confirmed(&ds).iter().map(|c| c.1).collect();
+        dets.sort();
+        assert_eq!(dets, vec![0, 2]);
+    }
+
+    #[test]
+    fn a_track_whose_box_changes_shape_past_both_gates_is_taken_over_by_its_new_one() {
+        // t11 camera 1: a truck entering fast at the frame's right edge;
+        // its box, cut by the edge, changes shape faster than the filter
+        // follows, fails the χ²(4) gate and the IoU (0.27), and a second
+        // track starts on the truck while the first coasts. Here: the
+        // same centre, a box 80 × 700 instead of 300 × 350.
+        let b = |x1: f32, y1: f32, x2: f32, y2: f32| TrackInput {
+            bbox: BoxXyxy { x1, y1, x2, y2 },
+            score: 0.7,
+            class: 0,
+            feature: vec![1.0, 0.0, 0.0, 0.0],
+        };
+        for recover_age in [0, 90] {
+            let mut ds = DeepSort::new(DeepSortParams {
+                recover_age,
+                ..DeepSortParams::default()
+            });
+            for _ in 0..4 {
+                ds.update(&[b(980.0, 150.0, 1280.0, 500.0)]);
+            }
+            assert_eq!(confirmed(&ds), vec![(1, 0)]);
+            let mut ids = Vec::new();
+            for _ in 0..5 {
+                ds.update(&[b(1090.0, -25.0, 1170.0, 675.0)]);
+                ids.extend(confirmed(&ds).into_iter().map(|c| c.0));
+            }
+            assert!(!ids.is_empty(), "recover_age {recover_age}");
+            assert_eq!(
+                ids.iter().all(|&id| id == 1),
+                recover_age > 0,
+                "recover_age {recover_age}: {ids:?}"
+            );
+            // The coasting track is gone, not doubled.
+            assert_eq!(ds.tracks().len(), 1 + usize::from(recover_age == 0));
+        }
+    }
+
+    #[test]
+    fn of_two_overlapping_boxes_the_lower_scored_is_dropped() {
+        // t09 camera 7, frame 415: the far truck boxed twice (IoU 0.64).
+        let b = |x1: f32, y1: f32, x2: f32, y2: f32, score: f32| TrackInput {
+            bbox: BoxXyxy { x1, y1, x2, y2 },
+            score,
+            ..det(0.0, 0.0, 0)
+        };
+        let dets = [
+            b(745.0, 40.0, 1002.0, 250.0, 0.91),
+            b(668.0, -3.0, 885.0, 114.0, 0.55),
+            b(665.0, 7.0, 832.0, 123.0, 0.50),
+        ];
+        let p = DeepSortParams::default();
+        assert_eq!(kept_detections(&dets, &p), vec![0, 1]);
+        let off = DeepSortParams {
+            duplicate_iou: 0.0,
+            ..p
+        };
+        assert_eq!(kept_detections(&dets, &off), vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn a_truck_coming_out_from_behind_another_is_recovered_though_its_colours_differ() {
+        // t09 camera 8: the far truck's box, back from behind the near
+        // truck, is mostly covered by the near truck's box and its colour
+        // histogram is the near truck's (another colour here).
+        let b = |x1: f32, y1: f32, x2: f32, y2: f32, colour: usize| TrackInput {
+            bbox: BoxXyxy { x1, y1, x2, y2 },
+            ..det(0.0, 0.0, colour)
+        };
+        let near = |k: usize| b(100.0 + 2.0 * k as f32, 100.0, 900.0, 700.0, 1);
+        let mut ds = DeepSort::new(DeepSortParams::default());
+        for k in 0..10 {
+            ds.update(&[near(k), b(1000.0, 150.0, 1200.0, 400.0, 0)]);
+        }
+        let far_id = ds.tracks().iter().find(|t| t.bbox.x1 == 1000.0).unwrap().id;
+        for k in 10..40 {
+            ds.update(&[near(k)]);
+        }
+        let mut ids = Vec::new();
+        for k in 40..45 {
+            ds.update(&[near(k), b(700.0, 150.0, 900.0, 400.0, 2)]);
+            ids.extend(
+                ds.tracks()
+                    .iter()
+                    .filter(|t| t.state == TrackState::Confirmed && t.bbox.x1 == 700.0)
+                    .map(|t| t.id),
+            );
+        }
+        assert!(
+            !ids.is_empty() && ids.iter().all(|&id| id == far_id),
+            "{ids:?}"
+        );
+        // Out in the open in that colour, it is another vehicle.
+        let mut ds = DeepSort::new(DeepSortParams::default());
+        for _ in 0..10 {
+            ds.update(&[b(1000.0, 150.0, 1200.0, 400.0, 0)]);
+        }
+        for _ in 10..40 {
+            ds.update(&[]);
+        }
+        for _ in 40..45 {
+            ds.update(&[b(1000.0, 150.0, 1200.0, 400.0, 2)]);
+        }
+        assert!(confirmed(&ds)[0].0 > 1);
     }
 
     #[test]

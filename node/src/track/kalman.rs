@@ -17,6 +17,9 @@ const STD_VELOCITY: f64 = 1.0 / 160.0;
 /// χ²(4) 95 % quantile: Mahalanobis gate on `(x, y, a, h)`.
 pub const GATE_CHI2_4: f64 = 9.4877;
 
+/// χ²(2) 95 % quantile: Mahalanobis gate on the centre `(x, y)` alone.
+pub const GATE_CHI2_2: f64 = 5.9915;
+
 /// `(x, y, a, h)` of a box given by its corners.
 pub fn xyah(x1: f32, y1: f32, x2: f32, y2: f32) -> Measurement {
     let (w, h) = (f64::from(x2 - x1), f64::from(y2 - y1).max(1e-6));
@@ -103,6 +106,17 @@ impl Gaussian {
         let k = pht * s_inv;
         self.mean += k * (z - zm);
         self.cov -= k * s * k.transpose();
+    }
+
+    /// Squared Mahalanobis distance of the centre of measurement `z` from
+    /// the predicted centre (aspect and height left out).
+    pub fn centre_distance(&self, z: &Measurement) -> f64 {
+        let (zm, s) = self.project();
+        let d = nalgebra::Vector2::new(z[0] - zm[0], z[1] - zm[1]);
+        s.fixed_view::<2, 2>(0, 0)
+            .into_owned()
+            .try_inverse()
+            .map_or(f64::INFINITY, |si| (d.transpose() * si * d)[(0, 0)])
     }
 
     /// Squared Mahalanobis distance of measurement `z` from the prediction.
