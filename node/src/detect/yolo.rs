@@ -365,6 +365,16 @@ impl BoxXyxy {
         w * h
     }
 
+    /// The smallest box holding both.
+    pub fn hull(&self, o: &BoxXyxy) -> BoxXyxy {
+        BoxXyxy {
+            x1: self.x1.min(o.x1),
+            y1: self.y1.min(o.y1),
+            x2: self.x2.max(o.x2),
+            y2: self.y2.max(o.y2),
+        }
+    }
+
     pub fn iou(&self, o: &BoxXyxy) -> f32 {
         let inter = self.intersection(o);
         inter / (self.area() + o.area() - inter).max(1e-9)
@@ -400,6 +410,29 @@ impl Default for DecodeParams {
             max_detections: 300,
         }
     }
+}
+
+/// Greedy non-maximum suppression of `boxes`, given best first: the
+/// indices kept (at most `max`, in order), each overlapping no better
+/// kept box by more than `iou`.
+pub fn greedy_nms(boxes: &[BoxXyxy], iou: f32, max: usize) -> Vec<usize> {
+    let mut suppressed = vec![false; boxes.len()];
+    let mut kept = Vec::new();
+    for k in 0..boxes.len() {
+        if suppressed[k] {
+            continue;
+        }
+        if kept.len() == max {
+            break;
+        }
+        for (j, s) in suppressed.iter_mut().enumerate().skip(k + 1) {
+            if !*s && boxes[k].iou(&boxes[j]) > iou {
+                *s = true;
+            }
+        }
+        kept.push(k);
+    }
+    kept
 }
 
 /// Decodes `output0` (`[1, rows, N]`, row-major): each candidate gets its
@@ -451,20 +484,8 @@ pub fn decode(
             }
         })
         .collect();
-    let mut suppressed = vec![false; cands.len()];
     let mut out = Vec::new();
-    for k in 0..cands.len() {
-        if suppressed[k] {
-            continue;
-        }
-        if out.len() == p.max_detections {
-            break;
-        }
-        for (j, s) in suppressed.iter_mut().enumerate().skip(k + 1) {
-            if !*s && boxes[k].iou(&boxes[j]) > p.iou {
-                *s = true;
-            }
-        }
+    for k in greedy_nms(&boxes, p.iou, p.max_detections) {
         let (score, class, i) = cands[k];
         let b = boxes[k];
         let (x1, y1) = lb.to_image(b.x1, b.y1);

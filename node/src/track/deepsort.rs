@@ -58,8 +58,8 @@ use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
 
 use super::appearance::cosine_distance;
-use super::kalman::{corners, xyah, Gaussian, Measurement, GATE_CHI2_2, GATE_CHI2_4};
-use crate::detect::yolo::{BoxXyxy, Detection};
+use super::kalman::{corners, xyah, Gaussian, GATE_CHI2_2, GATE_CHI2_4};
+use crate::detect::yolo::{greedy_nms, BoxXyxy, Detection};
 
 /// Deep SORT's parameters (thesis and paper defaults, except
 /// `max_cosine_distance`; see the module docs).
@@ -182,6 +182,29 @@ impl Track {
             .iter()
             .map(|g| cosine_distance(g, f))
             .fold(2.0, f32::min)
+    }
+
+    /// Keeps the newest `budget` features (at least one).
+    fn trim_gallery(&mut self, budget: usize) {
+        let excess = self.gallery.len().saturating_sub(budget.max(1));
+        self.gallery.drain(..excess);
+    }
+
+    /// Takes over `old`'s identity: its id, hits, class votes and gallery
+    /// (older features first).
+    fn absorb(&mut self, old: Track, budget: usize) {
+        self.id = old.id;
+        self.hits += old.hits;
+        let mut gallery = old.gallery;
+        gallery.append(&mut self.gallery);
+        self.gallery = gallery;
+        self.trim_gallery(budget);
+        if self.class_votes.len() < old.class_votes.len() {
+            self.class_votes.resize(old.class_votes.len(), 0);
+        }
+        for (v, o) in self.class_votes.iter_mut().zip(&old.class_votes) {
+            *v += o;
+        }
     }
 
     /// The smallest appearance distance between two tracks' galleries (0
@@ -398,9 +421,7 @@ impl DeepSort {
             t.class_votes[det.class] += 1;
             if !det.feature.is_empty() {
                 t.gallery.push(det.feature.clone());
-                if t.gallery.len() > p.nn_budget.max(1) {
-                    t.gallery.remove(0);
-                }
+                t.trim_gallery(p.nn_budget);
             }
             if t.state == TrackState::Tentative && t.hits >= p.n_init {
                 t.state = TrackState::Confirmed;
@@ -475,26 +496,31 @@ impl DeepSort {
         if cands.is_empty() {
             return;
         }
-        // Where each other vehicle seen since the new track began is now
-        // (its box, or its filter's when missed this frame).
-        let covered = |k: usize| {
-            let t = &self.tracks[k];
-            self.tracks.iter().enumerate().any(|(j, o)| {
-                let b = if o.time_since_update == 0 {
-                    o.bbox
-                } else {
-                    o.predicted_box()
-                };
-                j != k
-                    && o.state == TrackState::Confirmed
-                    && o.time_since_update < t.age
-                    && b.intersection(&t.bbox) > 0.5 * t.bbox.area()
+        // Whether each new track's box is mostly covered by another
+        // vehicle seen since it began (its box, or its filter's when
+        // missed this frame).
+        let covered: Vec<bool> = confirmed_now
+            .iter()
+            .map(|&k| {
+                let t = &self.tracks[k];
+                self.tracks.iter().enumerate().any(|(j, o)| {
+                    let b = if o.time_since_update == 0 {
+                        o.bbox
+                    } else {
+                        o.predicted_box()
+                    };
+                    j != k
+                        && o.state == TrackState::Confirmed
+                        && o.time_since_update < t.age
+                        && b.intersection(&t.bbox) > 0.5 * t.bbox.area()
+                })
             })
-        };
+            .collect();
         let cost: Vec<f32> = confirmed_now
             .iter()
-            .flat_map(|&k| cands.iter().map(move |&c| (k, c)))
-            .map(|(k, (live, i))| {
+            .zip(&covered)
+            .flat_map(|(&k, &covered)| cands.iter().map(move |&c| (k, covered, c)))
+            .map(|(k, covered, (live, i))| {
                 let t = &self.tracks[k];
                 let old = if live { &self.tracks[i] } else { &self.lost[i] };
                 // The old track must have been unseen since before the new
@@ -502,11 +528,12 @@ impl DeepSort {
                 if old.time_since_update < t.age {
                     return INFEASIBLE;
                 }
-                let z: Measurement = xyah(t.bbox.x1, t.bbox.y1, t.bbox.x2, t.bbox.y2);
-                let d = old.filter.centre_distance(&z);
+                let d = old
+                    .filter
+                    .centre_distance(&xyah(t.bbox.x1, t.bbox.y1, t.bbox.x2, t.bbox.y2));
                 // A box mostly covered by another vehicle's shows that
                 // vehicle's colours: appearance says nothing then.
-                if d > GATE_CHI2_2 || (!covered(k) && t.gallery_cost(old) > p.max_cosine_distance) {
+                if d > GATE_CHI2_2 || (!covered && t.gallery_cost(old) > p.max_cosine_distance) {
                     INFEASIBLE
                 } else {
                     d as f32
@@ -525,20 +552,7 @@ impl DeepSort {
                 taken_lost.push(i);
                 self.lost[i].clone()
             };
-            let t = &mut self.tracks[k];
-            t.id = old.id;
-            t.hits += old.hits;
-            let mut gallery = old.gallery;
-            gallery.append(&mut t.gallery);
-            let excess = gallery.len().saturating_sub(p.nn_budget.max(1));
-            gallery.drain(..excess);
-            t.gallery = gallery;
-            if t.class_votes.len() < old.class_votes.len() {
-                t.class_votes.resize(old.class_votes.len(), 0);
-            }
-            for (v, o) in t.class_votes.iter_mut().zip(&old.class_votes) {
-                *v += o;
-            }
+            self.tracks[k].absorb(old, p.nn_budget);
         }
         taken_lost.sort_unstable();
         for l in taken_lost.into_iter().rev() {
@@ -555,18 +569,11 @@ fn kept_detections(dets: &[TrackInput], p: &DeepSortParams) -> Vec<usize> {
         .filter(|&d| !is_union(dets, d, p.union_iou))
         .collect();
     if p.duplicate_iou > 0.0 {
-        let mut by_score = kept.clone();
-        by_score.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
-        let mut chosen: Vec<usize> = Vec::new();
-        for d in by_score {
-            if chosen
-                .iter()
-                .all(|&c| dets[c].bbox.iou(&dets[d].bbox) <= p.duplicate_iou)
-            {
-                chosen.push(d);
-            }
-        }
-        kept.retain(|d| chosen.contains(d));
+        kept.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
+        let boxes: Vec<BoxXyxy> = kept.iter().map(|&d| dets[d].bbox).collect();
+        let chosen = greedy_nms(&boxes, p.duplicate_iou, usize::MAX);
+        kept = chosen.into_iter().map(|i| kept[i]).collect();
+        kept.sort_unstable();
     }
     kept
 }
@@ -585,15 +592,9 @@ fn is_union(dets: &[TrackInput], d: usize, min_iou: f32) -> bool {
         .map(|(_, o)| &o.bbox)
         .collect();
     others.iter().enumerate().any(|(i, x)| {
-        others[i + 1..].iter().any(|y| {
-            let hull = BoxXyxy {
-                x1: x.x1.min(y.x1),
-                y1: x.y1.min(y.y1),
-                x2: x.x2.max(y.x2),
-                y2: x.y2.max(y.y2),
-            };
-            x.iou(y) <= 0.5 && hull.iou(b) >= min_iou
-        })
+        others[i + 1..]
+            .iter()
+            .any(|y| x.iou(y) <= 0.5 && x.hull(y).iou(b) >= min_iou)
     })
 }
 
