@@ -97,9 +97,10 @@ impl Default for DetectSection {
 /// `max_cosine_distance` is a cosine distance in [0, 2]: the thesis's
 /// value of 2 accepts every appearance and so disables appearance gating;
 /// 0.3 (the default) separates the built-in colour descriptor of two
-/// trucks while keeping one truck's frames together. `recover_age` and
-/// `union_iou` are this tracker's additions to the paper's (see
-/// [`crate::track::deepsort`]); 0 turns either off.
+/// trucks while keeping one truck's frames together. `recover_age`,
+/// `union_iou`, `duplicate_iou` and `drop_parts` are this tracker's
+/// additions to the paper's (see [`crate::track::deepsort`]); 0 or false
+/// turns each off.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackSection {
@@ -112,6 +113,7 @@ pub struct TrackSection {
     pub recover_age: u32,
     pub union_iou: f32,
     pub duplicate_iou: f32,
+    pub drop_parts: bool,
 }
 
 impl Default for TrackSection {
@@ -127,6 +129,7 @@ impl Default for TrackSection {
             recover_age: d.recover_age,
             union_iou: d.union_iou,
             duplicate_iou: d.duplicate_iou,
+            drop_parts: d.drop_parts,
         }
     }
 }
@@ -823,6 +826,7 @@ impl NodeConfig {
                 recover_age: t.recover_age,
                 union_iou: t.union_iou,
                 duplicate_iou: t.duplicate_iou,
+                drop_parts: t.drop_parts,
             },
             crop_margin: self.tires.crop_margin,
             edge_snap: (self.tires.edge_snap_reach > 0.0).then(|| EdgeSnap {

@@ -8,10 +8,10 @@
 //! the Kalman filter's χ²(4) 95 % gate or beyond `max_cosine_distance`
 //! forbidden; tentative tracks and confirmed ones missed for at most
 //! `iou_max_age` frames then get an IoU match (cost `1 − IoU`, at most
-//! `max_iou_distance`; the paper: missed only last frame). Assignments are
-//! solved optimally (Kuhn–Munkres, from the `pathfinding` crate). A track
-//! is confirmed after `n_init` hits in a row, a tentative track dies when
-//! missed, a confirmed one after `max_age` frames unseen.
+//! `max_iou_distance`; the paper: confirmed ones missed only last frame).
+//! Assignments are solved optimally (Kuhn–Munkres, from the `pathfinding`
+//! crate). A track is confirmed after `n_init` hits in a row, a tentative
+//! track dies when missed, a confirmed one after `max_age` frames unseen.
 //!
 //! The thesis sets `max_cosine_distance` to 2, which lets every pair
 //! through (cosine distance of unit vectors is at most 2): appearance then
@@ -19,15 +19,17 @@
 //! colour descriptor (same vehicle: ≲ 0.05 between frames; different
 //! paint: ≳ 0.5).
 //!
-//! `iou_max_age` is 3 here, not the paper's 1: a truck entering the frame
-//! beside a camera has a box cut by the frame's edge, which grows on one
-//! side only, and the constant-velocity filter's gate does not hold it
-//! (on `t07` camera 6 the detection was 14–20 beyond the χ²(4) gate of
-//! 9.5 at IoU 0.45–0.5); missed two frames in a row there, the track was
-//! lost and the truck started a second one.
+//! `iou_max_age` is 10 here (`max_age`), not the paper's 1: a box cut by
+//! the frame's edge grows or shrinks on one side only, and the
+//! constant-velocity filter's gate does not hold it. On `t07` camera 6 a
+//! truck entering beside the camera was 14–20 beyond the χ²(4) gate of
+//! 9.5 at IoU 0.45–0.5 and, missed twice, started a second track; on
+//! `t11` camera 7 the far truck at the top of the frame, missed 4 frames,
+//! did the same.
 //!
-//! Two additions to the paper, both for two trucks of one paint passing
-//! each other on `t08`–`t11` (measured in `node/README.md`):
+//! Additions to the paper, for two trucks of one paint passing each other
+//! on `t08`–`t11` and for far trucks cut by the top of the frame, which
+//! the detector boxes in pieces (measured in `node/README.md`):
 //!
 //! - *Recovery.* A confirmed track missed for more than `max_age` frames
 //!   is not forgotten at once but kept, still predicting, for
@@ -42,17 +44,29 @@
 //!   entering fast at the frame's edge (its box cut, the filter's
 //!   velocity wrong) then keeps its id; Deep SORT alone starts a new one
 //!   each time. `recover_age` 0 is the paper's tracker.
-//! - *Unions and duplicates.* A detection whose box is, to IoU
-//!   `union_iou`, the hull of two other detections that are not one box
-//!   (IoU of the two at most ½) is two vehicles boxed as one (on `t08`
-//!   camera 10 the detector boxes both trucks together besides each
-//!   alone); then, of two detections overlapping by more than
-//!   `duplicate_iou`, the lower-scored is dropped (the far truck cut by
-//!   the top of the frame is boxed twice, at IoU 0.64–0.68, under NMS's
-//!   0.7, on `t09` and `t10` camera 7). Dropped detections neither match
-//!   a track nor start one. The union test comes first: NMS at
-//!   `duplicate_iou` would keep the union box and drop a truck's own.
-//!   0 turns either off.
+//! - *Boxes reconciled with the tracks*, before association; dropped
+//!   detections neither match a track nor start one. A box that is the
+//!   hull of two others together may be two vehicles or one boxed whole
+//!   and in two halves; the tracks tell which.
+//!   - *Unions* (`union_iou`): a box that is, to IoU `union_iou`, the hull
+//!     of two other boxes that are not one (IoU of the two at most ½) and
+//!     that fit two different confirmed tracks better than it does (IoU
+//!     with their predicted boxes, within the IoU match's
+//!     `max_iou_distance`) is two vehicles boxed as one (on `t08` camera
+//!     10 the detector boxes both trucks together besides each alone).
+//!   - *Parts* (`drop_parts`): a box that fits one confirmed track and no
+//!     other live or kept one, that a no smaller box fits best, and that
+//!     together with that box fits it no worse than alone, is a piece of
+//!     that vehicle (`t12` camera 4: the far truck boxed in two halves,
+//!     or whole and in halves, each half starting a second track on it).
+//!   - *Duplicates* (`duplicate_iou`): then, of two boxes overlapping by
+//!     more than `duplicate_iou`, the lower-scored is dropped (the far
+//!     truck cut by the top of the frame is boxed twice, at IoU
+//!     0.64–0.68, under NMS's 0.7, on `t09` and `t10` camera 7). This
+//!     comes last: NMS at `duplicate_iou` would keep a union box and drop
+//!     a truck's own.
+//!
+//!   0 (`false`) turns each off.
 
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
@@ -76,12 +90,15 @@ pub struct DeepSortParams {
     /// Frames a track lost after `max_age` is kept for a new track to
     /// take its id over (0: none; see the module docs).
     pub recover_age: u32,
-    /// A detection this close (IoU) to the hull of two others is dropped
-    /// (0: none; see the module docs).
+    /// A detection this close (IoU) to the hull of two others that fit
+    /// two tracks is dropped (0: none; see the module docs).
     pub union_iou: f32,
     /// A detection overlapping a better-scored one by more than this
     /// (IoU) is dropped (0: none; see the module docs).
     pub duplicate_iou: f32,
+    /// Drop detections that are parts of a tracked vehicle boxed better
+    /// by another (see the module docs).
+    pub drop_parts: bool,
 }
 
 impl Default for DeepSortParams {
@@ -92,10 +109,11 @@ impl Default for DeepSortParams {
             max_iou_distance: 0.7,
             max_age: 10,
             n_init: 3,
-            iou_max_age: 3,
+            iou_max_age: 10,
             recover_age: 90,
             union_iou: 0.85,
             duplicate_iou: 0.6,
+            drop_parts: true,
         }
     }
 }
@@ -320,7 +338,14 @@ impl DeepSort {
         let p = self.params;
         let kept = p.max_age.saturating_add(p.recover_age);
         self.lost.retain(|t| t.time_since_update <= kept);
-        let all_dets = kept_detections(detections, &p);
+        let tracked: Vec<BoxXyxy> = self
+            .tracks
+            .iter()
+            .filter(|t| t.state == TrackState::Confirmed)
+            .map(Track::predicted_box)
+            .collect();
+        let lost: Vec<BoxXyxy> = self.lost.iter().map(Track::predicted_box).collect();
+        let all_dets = kept_detections(detections, &tracked, &lost, &p);
         let confirmed: Vec<usize> = (0..self.tracks.len())
             .filter(|&k| self.tracks[k].state == TrackState::Confirmed)
             .collect();
@@ -372,8 +397,8 @@ impl DeepSort {
                 unmatched_tracks_a.push(k);
             }
         }
-        // IoU matching: unconfirmed tracks, and confirmed ones missed for
-        // at most `iou_max_age` frames.
+        // IoU matching: tentative tracks, and confirmed ones missed for at
+        // most `iou_max_age` frames.
         let iou_rows: Vec<usize> = unconfirmed
             .iter()
             .copied()
@@ -388,16 +413,9 @@ impl DeepSort {
             .iter()
             .flat_map(|&k| {
                 let b = self.tracks[k].predicted_box();
-                let tsu = self.tracks[k].time_since_update;
-                unmatched_dets.iter().map(move |&d| (b, tsu, d))
+                unmatched_dets.iter().map(move |&d| (b, d))
             })
-            .map(|(b, tsu, d)| {
-                if tsu > p.iou_max_age {
-                    INFEASIBLE
-                } else {
-                    1.0 - b.iou(&detections[d].bbox)
-                }
-            })
+            .map(|(b, d)| 1.0 - b.iou(&detections[d].bbox))
             .collect();
         let (m, _, unmatched_dets) =
             min_cost_matching(&cost, &iou_rows, &unmatched_dets, p.max_iou_distance);
@@ -561,13 +579,26 @@ impl DeepSort {
     }
 }
 
-/// The detections the tracker takes (indices): not the hull of two others
-/// (`union_iou`), and not overlapping a better-scored one by more than
+/// The detections the tracker takes (indices): not the hull of two
+/// others that fit two of the `tracked` (predicted boxes of confirmed
+/// tracks; `union_iou`), not a part of a tracked vehicle that another
+/// detection boxes better (`drop_parts`; `lost`: kept tracks' predicted
+/// boxes), and not overlapping a better-scored one by more than
 /// `duplicate_iou` (see the module docs).
-fn kept_detections(dets: &[TrackInput], p: &DeepSortParams) -> Vec<usize> {
+fn kept_detections(
+    dets: &[TrackInput],
+    tracked: &[BoxXyxy],
+    lost: &[BoxXyxy],
+    p: &DeepSortParams,
+) -> Vec<usize> {
+    let min_fit = 1.0 - p.max_iou_distance;
     let mut kept: Vec<usize> = (0..dets.len())
-        .filter(|&d| !is_union(dets, d, p.union_iou))
+        .filter(|&d| !is_union(dets, d, tracked, p.union_iou, min_fit))
         .collect();
+    if p.drop_parts {
+        let parts = parts_of_tracked(dets, &kept, tracked, lost, min_fit);
+        kept.retain(|d| !parts.contains(d));
+    }
     if p.duplicate_iou > 0.0 {
         kept.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
         let boxes: Vec<BoxXyxy> = kept.iter().map(|&d| dets[d].bbox).collect();
@@ -578,23 +609,100 @@ fn kept_detections(dets: &[TrackInput], p: &DeepSortParams) -> Vec<usize> {
     kept
 }
 
-/// Whether detection `d` is the hull of two other detections to IoU
-/// `min_iou` (see the module docs).
-fn is_union(dets: &[TrackInput], d: usize, min_iou: f32) -> bool {
+/// Of the detections `cands`, those that are parts of a tracked vehicle
+/// boxed better by another: each fits (IoU at least `min_fit`) one of
+/// the `tracked` boxes and no other tracked or `lost` box; another
+/// detection, no smaller, fits that one best; and the hull of the two
+/// fits it no worse than the part alone. A far truck cut by the top of
+/// the frame is boxed whole and in halves, or in two halves (`t12`
+/// camera 4); each half would start a second track on it. A box that
+/// also fits a kept track may be that vehicle coming back (`t09` camera
+/// 8: the far truck's box inside the near one's as it reappears).
+fn parts_of_tracked(
+    dets: &[TrackInput],
+    cands: &[usize],
+    tracked: &[BoxXyxy],
+    lost: &[BoxXyxy],
+    min_fit: f32,
+) -> Vec<usize> {
+    let best: Vec<Option<usize>> = tracked
+        .iter()
+        .map(|t| {
+            cands
+                .iter()
+                .copied()
+                .map(|d| (d, dets[d].bbox.iou(t)))
+                .filter(|&(_, f)| f >= min_fit)
+                .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
+                .map(|(d, _)| d)
+        })
+        .collect();
+    cands
+        .iter()
+        .copied()
+        .filter(|&x| {
+            let bx = &dets[x].bbox;
+            let fit: Vec<usize> = tracked
+                .iter()
+                .chain(lost)
+                .enumerate()
+                .filter(|(_, t)| bx.iou(t) >= min_fit)
+                .map(|(k, _)| k)
+                .collect();
+            let [k] = fit[..] else {
+                return false;
+            };
+            match best.get(k).copied().flatten() {
+                Some(y) if y != x => {
+                    let (by, t) = (&dets[y].bbox, &tracked[k]);
+                    bx.area() <= by.area() && bx.hull(by).iou(t) >= bx.iou(t)
+                }
+                _ => false,
+            }
+        })
+        .collect()
+}
+
+/// Whether detection `d` is two tracked vehicles boxed as one: the hull,
+/// to IoU `min_iou`, of two other detections that are not one box, each
+/// fitting a different one of the `tracked` boxes (IoU at least
+/// `min_fit`) better than `d` fits it. The last condition tells two
+/// vehicles from one boxed whole and in two halves besides (a far truck
+/// cut by the top of the frame, `t12` camera 4), whose whole box is its
+/// track's best fit.
+fn is_union(
+    dets: &[TrackInput],
+    d: usize,
+    tracked: &[BoxXyxy],
+    min_iou: f32,
+    min_fit: f32,
+) -> bool {
     if min_iou <= 0.0 {
         return false;
     }
     let b = &dets[d].bbox;
-    let others: Vec<&BoxXyxy> = dets
+    // The tracks each other detection fits better than `d`.
+    let fits = |o: &BoxXyxy| -> Vec<usize> {
+        (0..tracked.len())
+            .filter(|&k| {
+                let f = o.iou(&tracked[k]);
+                f >= min_fit && f > b.iou(&tracked[k])
+            })
+            .collect()
+    };
+    let others: Vec<(&BoxXyxy, Vec<usize>)> = dets
         .iter()
         .enumerate()
         .filter(|&(j, o)| j != d && o.bbox.iou(b) < min_iou)
-        .map(|(_, o)| &o.bbox)
+        .map(|(_, o)| (&o.bbox, fits(&o.bbox)))
+        .filter(|(_, f)| !f.is_empty())
         .collect();
-    others.iter().enumerate().any(|(i, x)| {
-        others[i + 1..]
-            .iter()
-            .any(|y| x.iou(y) <= 0.5 && x.hull(y).iou(b) >= min_iou)
+    others.iter().enumerate().any(|(i, (x, fx))| {
+        others[i + 1..].iter().any(|(y, fy)| {
+            x.iou(y) <= 0.5
+                && x.hull(y).iou(b) >= min_iou
+                && fx.iter().any(|kx| fy.iter().any(|ky| kx != ky))
+        })
     })
 }
 
@@ -803,7 +911,7 @@ mod tests {
     }
 
     #[test]
-    fn a_box_around_two_vehicles_is_dropped_but_a_vehicle_over_another_is_kept() {
+    fn a_box_around_two_tracked_vehicles_is_dropped_but_a_vehicle_over_another_is_kept() {
         let b = |x1: f32, y1: f32, x2: f32, y2: f32, colour: usize| TrackInput {
             bbox: BoxXyxy { x1, y1, x2, y2 },
             ..det(0.0, 0.0, colour)
@@ -814,28 +922,112 @@ mod tests {
             b(10.0, 68.0, 586.0, 736.0, 0),
             b(5.0, 286.0, 573.0, 723.0, 0),
         ];
-        let p = DeepSortParams::default().union_iou;
-        assert!(is_union(&dets, 1, p));
-        assert!(!is_union(&dets, 0, p) && !is_union(&dets, 2, p));
-        assert!(!is_union(&dets, 1, 0.0));
+        let tracked = [dets[0].bbox, dets[2].bbox].map(|t| BoxXyxy {
+            x1: t.x1 + 8.0,
+            x2: t.x2 + 8.0,
+            ..t
+        });
+        let (p, fit) = (DeepSortParams::default().union_iou, 0.3);
+        assert!(is_union(&dets, 1, &tracked, p, fit));
+        assert!(!is_union(&dets, 0, &tracked, p, fit) && !is_union(&dets, 2, &tracked, p, fit));
+        assert!(!is_union(&dets, 1, &tracked, 0.0, fit));
+        // Untracked, or only one of them tracked, the two are not known
+        // to be two vehicles.
+        assert!(!is_union(&dets, 1, &[], p, fit));
+        assert!(!is_union(&dets, 1, &tracked[..1], p, fit));
         // Two boxes that overlap by more than half are not two vehicles.
         let dets = [
             b(0.0, 0.0, 100.0, 100.0, 0),
             b(0.0, 0.0, 100.0, 90.0, 0),
             b(0.0, 10.0, 100.0, 100.0, 0),
         ];
-        assert!(!is_union(&dets, 0, p));
+        let tracked = [dets[1].bbox, dets[2].bbox];
+        assert!(!is_union(&dets, 0, &tracked, p, fit));
+        // Through the tracker: the two trucks tracked, then the union box
+        // besides them neither starts a track nor takes one's place.
         let mut ds = DeepSort::new(DeepSortParams::default());
-        for _ in 0..4 {
-            ds.update(&[
-                b(45.0, 68.0, 595.0, 319.0, 0),
-                b(10.0, 68.0, 586.0, 736.0, 1),
-                b(5.0, 286.0, 573.0, 723.0, 2),
-            ]);
+        let frame = |k: f32, union: bool| {
+            let mut f = vec![
+                b(45.0 + k, 68.0, 595.0 + k, 319.0, 0),
+                b(5.0 - k, 286.0, 573.0 - k, 723.0, 2),
+            ];
+            if union {
+                f.push(b(10.0, 68.0, 586.0, 736.0, 1));
+            }
+            f
+        };
+        for k in 0..4 {
+            ds.update(&frame(k as f32, false));
         }
-        let mut dets: Vec<usize> = confirmed(&ds).iter().map(|c| c.1).collect();
-        dets.sort();
-        assert_eq!(dets, vec![0, 2]);
+        for k in 4..10 {
+            ds.update(&frame(k as f32, true));
+            let mut c = confirmed(&ds);
+            c.sort();
+            assert_eq!(c, vec![(1, 0), (2, 1)], "frame {k}");
+        }
+        assert_eq!(ds.tracks().len(), 2);
+    }
+
+    #[test]
+    fn a_far_truck_boxed_whole_and_in_two_halves_keeps_its_whole_box() {
+        // t12 camera 4, frame 443: the truck at the top of the frame boxed
+        // whole and in two halves whose hull is the whole (IoU 0.87); its
+        // track's predicted box fits the left half, nothing the right.
+        let b = |x1: f32, y1: f32, x2: f32, y2: f32, score: f32| TrackInput {
+            bbox: BoxXyxy { x1, y1, x2, y2 },
+            score,
+            ..det(0.0, 0.0, 0)
+        };
+        let dets = [
+            b(261.0, -3.0, 414.0, 70.0, 0.76),
+            b(307.0, -1.0, 421.0, 67.0, 0.57),
+            b(257.0, 0.0, 379.0, 63.0, 0.53),
+        ];
+        let tracked = [BoxXyxy {
+            x1: 232.0,
+            y1: 0.0,
+            x2: 353.0,
+            y2: 59.0,
+        }];
+        let p = DeepSortParams::default();
+        assert!(!is_union(&dets, 0, &tracked, p.union_iou, 0.3));
+        // The halves then go as duplicates of the whole.
+        assert_eq!(kept_detections(&dets, &tracked, &[], &p), vec![0]);
+    }
+
+    #[test]
+    fn a_half_of_a_tracked_truck_is_dropped_unless_it_is_a_tracks_best_fit() {
+        // t12 camera 4, frame 411: the far truck boxed in two halves; its
+        // track's predicted box fits the right one best, the left at IoU
+        // 0.33, and the two together better still.
+        let b = |x1: f32, y1: f32, x2: f32, y2: f32, score: f32| TrackInput {
+            bbox: BoxXyxy { x1, y1, x2, y2 },
+            score,
+            ..det(0.0, 0.0, 0)
+        };
+        let dets = [
+            b(259.0, 2.0, 366.0, 55.0, 0.54),
+            b(220.0, 0.0, 291.0, 41.0, 0.53),
+        ];
+        let tracked = [BoxXyxy {
+            x1: 235.0,
+            y1: 0.0,
+            x2: 353.0,
+            y2: 53.0,
+        }];
+        let p = DeepSortParams::default();
+        assert_eq!(kept_detections(&dets, &tracked, &[], &p), vec![0]);
+        let off = DeepSortParams {
+            drop_parts: false,
+            ..p
+        };
+        assert_eq!(kept_detections(&dets, &tracked, &[], &off), vec![0, 1]);
+        // A box that a kept (lost) track fits too may be that vehicle's.
+        let lost = [dets[1].bbox];
+        assert_eq!(kept_detections(&dets, &tracked, &lost, &p), vec![0, 1]);
+        // Nor is a box beside the track, fitting it at IoU 0.29.
+        let beside = [dets[0].clone(), b(300.0, 0.0, 420.0, 53.0, 0.53)];
+        assert_eq!(kept_detections(&beside, &tracked, &[], &p), vec![0, 1]);
     }
 
     #[test]
@@ -890,12 +1082,12 @@ mod tests {
             b(665.0, 7.0, 832.0, 123.0, 0.50),
         ];
         let p = DeepSortParams::default();
-        assert_eq!(kept_detections(&dets, &p), vec![0, 1]);
+        assert_eq!(kept_detections(&dets, &[], &[], &p), vec![0, 1]);
         let off = DeepSortParams {
             duplicate_iou: 0.0,
             ..p
         };
-        assert_eq!(kept_detections(&dets, &off), vec![0, 1, 2]);
+        assert_eq!(kept_detections(&dets, &[], &[], &off), vec![0, 1, 2]);
     }
 
     #[test]
