@@ -726,6 +726,15 @@ mod tests {
         }
     }
 
+    /// A detection with box `(x1, y1, x2, y2)` and `score`, colour 0.
+    fn scored(x1: f32, y1: f32, x2: f32, y2: f32, score: f32) -> TrackInput {
+        TrackInput {
+            bbox: BoxXyxy { x1, y1, x2, y2 },
+            score,
+            ..det(0.0, 0.0, 0)
+        }
+    }
+
     fn confirmed(ds: &DeepSort) -> Vec<(u64, usize)> {
         ds.tracks()
             .iter()
@@ -973,22 +982,13 @@ mod tests {
         // t12 camera 4, frame 443: the truck at the top of the frame boxed
         // whole and in two halves whose hull is the whole (IoU 0.87); its
         // track's predicted box fits the left half, nothing the right.
-        let b = |x1: f32, y1: f32, x2: f32, y2: f32, score: f32| TrackInput {
-            bbox: BoxXyxy { x1, y1, x2, y2 },
-            score,
-            ..det(0.0, 0.0, 0)
-        };
+        let b = scored;
         let dets = [
             b(261.0, -3.0, 414.0, 70.0, 0.76),
             b(307.0, -1.0, 421.0, 67.0, 0.57),
             b(257.0, 0.0, 379.0, 63.0, 0.53),
         ];
-        let tracked = [BoxXyxy {
-            x1: 232.0,
-            y1: 0.0,
-            x2: 353.0,
-            y2: 59.0,
-        }];
+        let tracked = [b(232.0, 0.0, 353.0, 59.0, 0.0).bbox];
         let p = DeepSortParams::default();
         assert!(!is_union(&dets, 0, &tracked, p.union_iou, 0.3));
         // The halves then go as duplicates of the whole.
@@ -1000,21 +1000,12 @@ mod tests {
         // t12 camera 4, frame 411: the far truck boxed in two halves; its
         // track's predicted box fits the right one best, the left at IoU
         // 0.33, and the two together better still.
-        let b = |x1: f32, y1: f32, x2: f32, y2: f32, score: f32| TrackInput {
-            bbox: BoxXyxy { x1, y1, x2, y2 },
-            score,
-            ..det(0.0, 0.0, 0)
-        };
+        let b = scored;
         let dets = [
             b(259.0, 2.0, 366.0, 55.0, 0.54),
             b(220.0, 0.0, 291.0, 41.0, 0.53),
         ];
-        let tracked = [BoxXyxy {
-            x1: 235.0,
-            y1: 0.0,
-            x2: 353.0,
-            y2: 53.0,
-        }];
+        let tracked = [b(235.0, 0.0, 353.0, 53.0, 0.0).bbox];
         let p = DeepSortParams::default();
         assert_eq!(kept_detections(&dets, &tracked, &[], &p), vec![0]);
         let off = DeepSortParams {
@@ -1071,11 +1062,7 @@ mod tests {
     #[test]
     fn of_two_overlapping_boxes_the_lower_scored_is_dropped() {
         // t09 camera 7, frame 415: the far truck boxed twice (IoU 0.64).
-        let b = |x1: f32, y1: f32, x2: f32, y2: f32, score: f32| TrackInput {
-            bbox: BoxXyxy { x1, y1, x2, y2 },
-            score,
-            ..det(0.0, 0.0, 0)
-        };
+        let b = scored;
         let dets = [
             b(745.0, 40.0, 1002.0, 250.0, 0.91),
             b(668.0, -3.0, 885.0, 114.0, 0.55),
