@@ -238,6 +238,11 @@ fn job_summary(job: &RenderJob) -> String {
         cams.join(", ")
     ));
     s.push_str(&format!("gps_epoch_ns = {}\n", crate::scene::GPS_EPOCH_NS));
+    if let Some(side) = job.look.sun_side() {
+        s.push_str(&format!(
+            "# the deck side the sun shines from: the nodes' [tires] sun_side\nsun_side = \"{side}\"\n"
+        ));
+    }
     s
 }
 

@@ -73,6 +73,20 @@ impl Look {
         v3(ce * ca, ce * sa, se)
     }
 
+    /// The deck side the sun shines from (N is +Y), what a node's
+    /// `[tires] sun_side` is set to; `None` with the sun over the deck's
+    /// axis.
+    pub fn sun_side(&self) -> Option<deckwatch_proto::Side> {
+        let y = self.sun_dir().y;
+        if y > 1e-9 {
+            Some(deckwatch_proto::Side::N)
+        } else if y < -1e-9 {
+            Some(deckwatch_proto::Side::S)
+        } else {
+            None
+        }
+    }
+
     /// Light factor of a surface with normal `n`, normalised so that the
     /// sunlit deck shows its albedo times the sun's colour.
     fn shade(&self, n: Vec3) -> f32 {
