@@ -21,7 +21,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use deckwatch_proto::CameraConfig;
+use deckwatch_proto::{CameraConfig, Side};
 use serde::{Deserialize, Serialize};
 
 use crate::deck::mapping::MapperParams;
@@ -158,6 +158,13 @@ pub struct TiresSection {
     /// The rise in brightness (grey levels from one row to the next) that
     /// counts as that edge.
     pub edge_snap_min_step: f32,
+    /// The deck side the sun shines from, `"N"` (+Y) or `"S"`; leave it
+    /// out when overcast or not known. A camera on that shoulder sees the
+    /// tires' sunlit faces, whose own shadow beside the contact the edge
+    /// snap then does not follow
+    /// ([`crate::tires::contact::SHADOW_REACH`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sun_side: Option<Side>,
     /// Place each contact point along the road under the tire's hub
     /// ([`crate::tires::hub`]); off by default.
     pub hub: bool,
@@ -187,6 +194,7 @@ impl Default for TiresSection {
             second_pass_margin: d.second_pass.unwrap_or_default().margin,
             edge_snap_reach: d.edge_snap.map_or(0.0, |e| e.reach),
             edge_snap_min_step: d.edge_snap.unwrap_or_default().min_step,
+            sun_side: d.sun_side,
             hub: d.hub.is_some(),
             tire_gate: d.tire_gate,
             near_side_only: d.near_side_only,
@@ -834,6 +842,7 @@ impl NodeConfig {
                 min_step: self.tires.edge_snap_min_step,
                 ..EdgeSnap::default()
             }),
+            sun_side: self.tires.sun_side,
             hub: self.tires.hub.then(HubParams::default),
             contact_sigma_px: self.tires.contact_sigma_px,
             contact_sigma_cells: self.tires.contact_sigma_cells,

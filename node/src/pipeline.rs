@@ -79,6 +79,16 @@ pub struct PipelineParams {
     /// Snap each mask's bottom outline to the image's tire–road edge
     /// ([`EdgeSnap`]); `None` takes the mask's outline as it is.
     pub edge_snap: Option<EdgeSnap>,
+    /// The deck side the sun shines from, where known (`None`: overcast,
+    /// or not known): a camera on that shoulder sees the tires' sunlit
+    /// faces, whose own shadow the edge snap must not follow
+    /// ([`crate::tires::contact::SHADOW_REACH`]). Off by default: on
+    /// `t07` (sun from the N) it took camera 4's world error within 30 m
+    /// from p95 11.0 to 9.2 cm and the fused output on 16 cameras from
+    /// p95 / max 3.0 / 3.3 to 1.6 / 1.6 cm, but `t09`'s middle pairs from
+    /// 2.9 / 6.1 to 6.0 / 6.8 cm, past the 5 cm bar (`node/README.md`,
+    /// "The sunlit face").
+    pub sun_side: Option<Side>,
     /// Place each contact point along the road under the tire's hub
     /// ([`crate::tires::hub`]); `None` (the default) keeps the support
     /// point's own. On: `t09`'s middle pairs from p95 / max 7.2 / 15.3 to
@@ -122,6 +132,7 @@ impl Default for PipelineParams {
             contact_sigma_cells: 1.0,
             second_pass: Some(SecondPass::default()),
             edge_snap: Some(EdgeSnap::default()),
+            sun_side: None,
             hub: None,
             tire_gate: 0.6,
             near_side_only: true,
@@ -418,6 +429,10 @@ impl Perception {
 
         // 3 and 4. Tires of every confirmed vehicle seen in this frame.
         let side = camera_side(&mapping);
+        let snap = self.params.edge_snap.map(|s| EdgeSnap {
+            sunlit: self.params.sun_side == Some(side),
+            ..s
+        });
         let mut vehicles = Vec::new();
         // What the tire stage needs of each confirmed vehicle seen now (the
         // loop below borrows the models mutably, so not the tracks).
@@ -485,8 +500,9 @@ impl Perception {
                 // the vanishing point is not the tire's.
                 let at = ((d.bbox.x1 + d.bbox.x2) / 2.0, d.bbox.y2);
                 let road = road_direction(&mapping, at).unwrap_or(travel);
-                let snap = self.params.edge_snap.as_ref().map(|s| (img, s));
-                let cp = mask.as_ref().and_then(|m| contact_point_on(m, road, snap));
+                let cp = mask
+                    .as_ref()
+                    .and_then(|m| contact_point_on(m, road, snap.as_ref().map(|s| (img, s))));
                 let cp = match (cp, &mask, &self.params.hub) {
                     (Some(c), Some(m), Some(hp)) => Some(
                         under_hub(&mapping, img, m, c, road, hp, d.bbox.x2 - d.bbox.x1)

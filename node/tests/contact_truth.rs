@@ -103,7 +103,12 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
         // Per way (mask alone, snapped) and 10 m of ground distance:
         // signed (du, dv) px and (ex, ey) m.
         let mut bins: BTreeMap<(&str, u32), Vec<[f64; 4]>> = BTreeMap::new();
-        let snap = EdgeSnap::default();
+        // As the pipeline sets it: the sun on the camera's shoulder lights
+        // the tire faces it sees.
+        let snap = EdgeSnap {
+            sunlit: look.sun_side() == Some(rig.mount.side),
+            ..EdgeSnap::default()
+        };
         for k in 0..scenario.frame_count() {
             let img = render_frame(&mut renderer, &rig, &motions, &look, 1, k).clone();
             let t = rig.frame_time(k);
@@ -211,6 +216,18 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
                     bin * 10 + 10,
                     mean(0),
                     mean(1)
+                ));
+            }
+            // Snapped, the points keep no bias along the deck at 10–50 m
+            // (where a pixel is 5–20 cm of it): a sunlit face's own shadow
+            // put camera 4's 4–9 cm towards the camera before the snap
+            // stopped following it (`EdgeSnap::sunlit`).
+            if *way == "snapped" && (1..5).contains(bin) && e.len() >= 20 && mean(2).abs() > 0.03 {
+                failures.push(format!(
+                    "cam{cam:02} snapped {}–{} m: mean error along the deck {:+.3} m (within ±0.03)",
+                    bin * 10,
+                    bin * 10 + 10,
+                    mean(2)
                 ));
             }
         }

@@ -171,7 +171,13 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
         rig.camera_config(),
         vehicles,
         tires,
-        PipelineParams::default(),
+        PipelineParams {
+            // `[tires] sun_side`, off unless asked for (N: the render's).
+            sun_side: std::env::var("DECKWATCH_PIPELINE_SUN_SIDE")
+                .ok()
+                .map(|s| s.parse().expect("DECKWATCH_PIPELINE_SUN_SIDE is N or S")),
+            ..PipelineParams::default()
+        },
     );
     let mut run = CameraRun {
         tracks: Default::default(),
