@@ -11,11 +11,12 @@
 # stretch of deck (m) the cameras cover, for the score's coverage.
 # Needs the release binaries (`cargo build --release`); deploy/demo.sh and
 # deploy/eval.sh build them first. Env: DECKWATCH_ORT_LIB (ONNX Runtime
-# library), DECKWATCH_PORT (Zenoh port on 127.0.0.1, default 17447).
+# library), DECKWATCH_PORT (Zenoh port on 127.0.0.1, default 17447),
+# DECKWATCH_SUN_SIDE (N or S: the nodes' [tires] sun_side; unset: off).
 set -euo pipefail
 
 if [ $# -lt 3 ]; then
-  sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//' >&2
+  sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//' >&2
   exit 2
 fi
 SCENARIO="$1"
@@ -42,6 +43,13 @@ mkdir -p "$OUT"
 
 mapfile -t CAMS < <(cd "$OUT/render" && ls -d cam[0-9][0-9] | sort)
 BRIDGE="$(sed -n 's/^bridge = "\(.*\)"/\1/p' "$OUT/render/${CAMS[0]}/camera.toml")"
+# `[tires] sun_side` only when asked for (DECKWATCH_SUN_SIDE; the render's
+# own is in its scenario.toml): see node/README.md, "The sunlit face".
+TIRES=""
+if [ -n "${DECKWATCH_SUN_SIDE:-}" ]; then
+  TIRES="[tires]
+sun_side = \"$DECKWATCH_SUN_SIDE\""
+fi
 LIST="$(printf '"%s", ' "${CAMS[@]}")"
 cat > "$OUT/aggregator.toml" <<TOML
 [aggregator]
@@ -70,6 +78,7 @@ connect = ["tcp/127.0.0.1:$PORT"]
 [log]
 format = "pretty"
 summary_every_s = 5
+$TIRES
 TOML
   "$BIN/deckwatch-node" check-config "$OUT/node-$cam.toml" > /dev/null
 done
