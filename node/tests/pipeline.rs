@@ -175,6 +175,7 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
             // `[tires] sun_side`, off unless asked for (N: the render's).
             sun_side: std::env::var("DECKWATCH_PIPELINE_SUN_SIDE")
                 .ok()
+                .filter(|s| !s.is_empty())
                 .map(|s| s.parse().expect("DECKWATCH_PIPELINE_SUN_SIDE is N or S")),
             ..PipelineParams::default()
         },
