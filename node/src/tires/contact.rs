@@ -605,7 +605,7 @@ mod tests {
             },
         );
         // `side` 1: the shadow on the camera's side (right), -1: the far side.
-        let scene = |side: f32| {
+        let with_shadow = |side: f32| {
             let mut data = Vec::with_capacity(w * h * 3);
             for (i, p) in mask_all.prob.iter().enumerate() {
                 let (x, y) = ((i % w) as f32 + 0.5, (i / w) as f32 + 0.5);
@@ -617,7 +617,7 @@ mod tests {
             }
             data
         };
-        let data = scene(1.0);
+        let data = with_shadow(1.0);
         let img = Rgb::new(w, h, &data).unwrap();
         let region = Region {
             x: 47,
@@ -651,7 +651,7 @@ mod tests {
         // The rule is the camera's side only: a shadow on the far side of
         // the contact is followed as before (to the rule's change in the
         // exact edges' sub-pixel snaps on the right).
-        let data = scene(-1.0);
+        let data = with_shadow(-1.0);
         let far = Rgb::new(w, h, &data).unwrap();
         let mirrored = contact_point_on(&m, travel, Some((&far, &sunlit))).unwrap();
         let as_before = contact_point_on(&m, travel, Some((&far, &plain))).unwrap();
