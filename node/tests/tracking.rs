@@ -6,7 +6,10 @@
 //! confirmed on something that is not a vehicle lasts more than `n_init`
 //! frames. The truth of a track's box is, of the vehicles covering a
 //! fifth of it in the render's id buffer, the one whose visible extent it
-//! fits best. Long (13 scenarios × 16 cameras):
+//! fits best. And no truck goes untracked: on at least 90 % of the frames
+//! where it is well in view (its visible extent at least 80 px tall, clear
+//! of the frame's edges, and at least a third of that box its own pixels)
+//! a confirmed track is on it. Long (13 scenarios × 16 cameras):
 //! run with `--ignored`; `SCENARIOS=t08,t09` and `CAMERAS=4,6` restrict it.
 
 mod common;
@@ -25,31 +28,57 @@ use deckwatch_sim::scenario::Scenario;
 use deckwatch_sim::scene::{vehicles_at, DEFAULT_SWAY_DEG};
 
 /// Each present vehicle's visible extent in the render's id buffer:
-/// (motion index, bounding box of its pixels).
-fn visible_extents(image: &Image, present: &[usize]) -> Vec<(usize, BoxXyxy)> {
-    let mut ext: HashMap<usize, BoxXyxy> = HashMap::new();
+/// (motion index, bounding box of its pixels, how many pixels).
+fn visible_pixels(image: &Image, present: &[usize]) -> Vec<(usize, BoxXyxy, usize)> {
+    let mut ext: HashMap<usize, (BoxXyxy, usize)> = HashMap::new();
     for y in 0..720 {
         for x in 0..1280 {
             if let Some((v, _)) = decode_id(image.id[y * 1280 + x]) {
                 if let Some(&m) = present.get(v) {
                     let (xf, yf) = (x as f32, y as f32);
-                    let e = ext.entry(m).or_insert(BoxXyxy {
-                        x1: xf,
-                        y1: yf,
-                        x2: xf + 1.0,
-                        y2: yf + 1.0,
-                    });
+                    let (e, n) = ext.entry(m).or_insert((
+                        BoxXyxy {
+                            x1: xf,
+                            y1: yf,
+                            x2: xf + 1.0,
+                            y2: yf + 1.0,
+                        },
+                        0,
+                    ));
                     e.x1 = e.x1.min(xf);
                     e.y1 = e.y1.min(yf);
                     e.x2 = e.x2.max(xf + 1.0);
                     e.y2 = e.y2.max(yf + 1.0);
+                    *n += 1;
                 }
             }
         }
     }
-    let mut ext: Vec<_> = ext.into_iter().collect();
+    let mut ext: Vec<_> = ext.into_iter().map(|(m, (b, n))| (m, b, n)).collect();
     ext.sort_by_key(|e| e.0);
     ext
+}
+
+/// A vehicle is well in view when its visible extent is at least this tall
+/// (px; a truck within about 30 m of a test camera)…
+const IN_VIEW_MIN_HEIGHT_PX: f32 = 80.0;
+/// …clear of the frame's edges by this much…
+const IN_VIEW_EDGE_PX: f32 = 2.0;
+/// …and at least this share of that box is its own pixels (not mostly
+/// hidden behind another vehicle).
+const IN_VIEW_MIN_FILL: f32 = 1.0 / 3.0;
+/// On at least this share of the frames it is well in view, a confirmed
+/// track is on it (the first `n_init` frames of a pass go to confirming).
+const MIN_TRACKED_SHARE: f64 = 0.9;
+
+fn well_in_view(b: &BoxXyxy, pixels: usize) -> bool {
+    let area = (b.x2 - b.x1) * (b.y2 - b.y1);
+    b.y2 - b.y1 >= IN_VIEW_MIN_HEIGHT_PX
+        && b.x1 >= IN_VIEW_EDGE_PX
+        && b.y1 >= IN_VIEW_EDGE_PX
+        && b.x2 <= 1280.0 - IN_VIEW_EDGE_PX
+        && b.y2 <= 720.0 - IN_VIEW_EDGE_PX
+        && pixels as f32 >= IN_VIEW_MIN_FILL * area
 }
 
 /// The scripted vehicle (motion index) box `b` is on: of the vehicles
@@ -92,6 +121,10 @@ fn truth_of(
 struct Outcome {
     switches: Vec<String>,
     phantoms: Vec<String>,
+    /// Trucks tracked on too few of the frames they are well in view.
+    untracked: Vec<String>,
+    /// Per vehicle: frames tracked of those it is well in view.
+    coverage: Vec<String>,
     tracks: usize,
 }
 
@@ -108,6 +141,8 @@ fn run(scenario: &str, cam: u32) -> Outcome {
     let mut phantom_run: HashMap<u64, u32> = HashMap::new();
     let mut out = Outcome::default();
     let mut seen = std::collections::BTreeSet::new();
+    // Per vehicle: frames well in view, and of those, frames tracked.
+    let mut coverage: std::collections::BTreeMap<usize, (usize, usize)> = Default::default();
     for k in 0..stream.frame_count() {
         let image = stream.next(k);
         let present: Vec<usize> = vehicles_at(&motions, rig.frame_time(k))
@@ -119,7 +154,14 @@ fn run(scenario: &str, cam: u32) -> Outcome {
         let feats = emb.embed(&img, &dets.iter().map(|d| d.bbox).collect::<Vec<_>>());
         let inputs = TrackInput::from_detections(&dets, feats);
         tracker.update(&inputs);
-        let extents = visible_extents(&image, &present);
+        let pixels = visible_pixels(&image, &present);
+        let extents: Vec<(usize, BoxXyxy)> = pixels.iter().map(|&(m, b, _)| (m, b)).collect();
+        let in_view: Vec<usize> = pixels
+            .iter()
+            .filter(|(_, b, n)| well_in_view(b, *n))
+            .map(|&(m, _, _)| m)
+            .collect();
+        let mut on: std::collections::BTreeSet<usize> = std::collections::BTreeSet::new();
         for t in tracker.tracks() {
             if t.state != TrackState::Confirmed || t.time_since_update != 0 {
                 continue;
@@ -127,6 +169,7 @@ fn run(scenario: &str, cam: u32) -> Outcome {
             seen.insert(t.id);
             match truth_of(&image, &present, &extents, &t.bbox) {
                 Some(m) => {
+                    on.insert(m);
                     phantom_run.remove(&t.id);
                     let prev = *owner.entry(m).or_insert(t.id);
                     if prev != t.id {
@@ -148,6 +191,19 @@ fn run(scenario: &str, cam: u32) -> Outcome {
                     }
                 }
             }
+        }
+        for m in in_view {
+            let c = coverage.entry(m).or_insert((0usize, 0usize));
+            c.0 += 1;
+            c.1 += usize::from(on.contains(&m));
+        }
+    }
+    for (m, (frames, tracked)) in coverage {
+        out.coverage.push(format!("vehicle {m} {tracked}/{frames}"));
+        if (tracked as f64) < MIN_TRACKED_SHARE * frames as f64 {
+            out.untracked.push(format!(
+                "{scenario} cam{cam:02}: vehicle {m} tracked on {tracked} of the {frames} frames it is well in view"
+            ));
         }
     }
     out.tracks = seen.len();
@@ -180,12 +236,14 @@ fn every_truck_keeps_one_track_on_every_scenario_and_camera() {
                 };
                 let o = run(scen, *cam);
                 eprintln!(
-                    "{scen} cam{cam:02}: {} confirmed tracks, {} identity switches, {} phantoms",
+                    "{scen} cam{cam:02}: {} confirmed tracks, {} identity switches, {} phantoms, {} trucks untracked (tracked / well in view: {})",
                     o.tracks,
                     o.switches.len(),
-                    o.phantoms.len()
+                    o.phantoms.len(),
+                    o.untracked.len(),
+                    o.coverage.join(", ")
                 );
-                for line in o.switches.iter().chain(&o.phantoms) {
+                for line in o.switches.iter().chain(&o.phantoms).chain(&o.untracked) {
                     eprintln!("  {line}");
                 }
                 results.lock().unwrap().push(o);
@@ -195,12 +253,15 @@ fn every_truck_keeps_one_track_on_every_scenario_and_camera() {
     let results = results.into_inner().unwrap();
     let switches: Vec<&String> = results.iter().flat_map(|o| &o.switches).collect();
     let phantoms: Vec<&String> = results.iter().flat_map(|o| &o.phantoms).collect();
+    let untracked: Vec<&String> = results.iter().flat_map(|o| &o.untracked).collect();
     assert!(
-        switches.is_empty() && phantoms.is_empty(),
-        "{} identity switches, {} phantoms: {:?} {:?}",
+        switches.is_empty() && phantoms.is_empty() && untracked.is_empty(),
+        "{} identity switches, {} phantoms, {} trucks untracked: {:?} {:?} {:?}",
         switches.len(),
         phantoms.len(),
+        untracked.len(),
         switches.iter().take(10).collect::<Vec<_>>(),
-        phantoms.iter().take(10).collect::<Vec<_>>()
+        phantoms.iter().take(10).collect::<Vec<_>>(),
+        untracked.iter().take(10).collect::<Vec<_>>()
     );
 }
