@@ -8,8 +8,9 @@
 //! fifth of it in the render's id buffer, the one whose visible extent it
 //! fits best. And no truck goes untracked: on at least 90 % of the frames
 //! where it is well in view (its visible extent at least 80 px tall, clear
-//! of the frame's edges, and at least a third of that box its own pixels)
-//! a confirmed track is on it. Long (13 scenarios × 16 cameras):
+//! of the frame's edges, and at least a third of that box its own pixels),
+//! less the `n_init` that confirm its track, a confirmed track is on it.
+//! Long (13 scenarios × 16 cameras):
 //! run with `--ignored`; `SCENARIOS=t08,t09` and `CAMERAS=4,6` restrict it.
 
 mod common;
@@ -67,8 +68,9 @@ const IN_VIEW_EDGE_PX: f32 = 2.0;
 /// …and at least this share of that box is its own pixels (not mostly
 /// hidden behind another vehicle).
 const IN_VIEW_MIN_FILL: f32 = 1.0 / 3.0;
-/// On at least this share of the frames it is well in view, a confirmed
-/// track is on it (the first `n_init` frames of a pass go to confirming).
+/// On at least this share of the frames it is well in view, less the
+/// `n_init` frames that go to confirming its track, a confirmed track is
+/// on it.
 const MIN_TRACKED_SHARE: f64 = 0.9;
 
 fn well_in_view(b: &BoxXyxy, pixels: usize) -> bool {
@@ -200,7 +202,7 @@ fn run(scenario: &str, cam: u32) -> Outcome {
     }
     for (m, (frames, tracked)) in coverage {
         out.coverage.push(format!("vehicle {m} {tracked}/{frames}"));
-        if (tracked as f64) < MIN_TRACKED_SHARE * frames as f64 {
+        if ((tracked + ds_params.n_init as usize) as f64) < MIN_TRACKED_SHARE * frames as f64 {
             out.untracked.push(format!(
                 "{scenario} cam{cam:02}: vehicle {m} tracked on {tracked} of the {frames} frames it is well in view"
             ));
