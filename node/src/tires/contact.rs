@@ -23,7 +23,7 @@
 //! here are edge coordinates (pixel `i` covers `[i, i + 1)`), like the
 //! masks'; [`ContactPoint::opencv`] gives the OpenCV convention.
 
-use crate::detect::yolo::{Mask, Rgb};
+use crate::detect::yolo::{Mask, Region, Rgb};
 
 /// A tire's contact point in the image.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -220,32 +220,27 @@ impl EdgeSnap {
 }
 
 /// In the columns within [`SHADOW_REACH`] of the mask's width on the
-/// camera's side of the mask's own support point, a snap below the mask's
-/// outline gives way to the outline. The camera's side along the road is
-/// the one down the image (nearer ground lies lower); a road level in the
-/// image has none, and nothing changes.
+/// camera's side of the mask's own support point (at column position
+/// `own_u`), a snap below the mask's `outline` gives way to the outline.
+/// The camera's side along the road is the one down the image (nearer
+/// ground lies lower); a road level in the image (`nx`, the down normal's
+/// x, near 0) has none, and nothing changes.
 fn keep_above_own_shadow(
-    mask: &Mask,
-    travel: (f32, f32),
+    r: &Region,
+    nx: f32,
+    own_u: f32,
     outline: &[Option<f32>],
     snapped: &mut [Option<f32>],
 ) {
-    let Some((nx, _)) = down_normal(travel) else {
-        return;
-    };
     // The tangent (ny, −nx) or its opposite, whichever points down the
     // image, runs towards the camera; its sense across the columns:
     if nx.abs() < 0.05 {
         return;
     }
     let near = if nx < 0.0 { 1.0 } else { -1.0 };
-    let Some(own) = contact_point(mask, travel) else {
-        return;
-    };
-    let r = &mask.region;
     let reach = SHADOW_REACH * r.width as f32;
     for (c, (edge, snap)) in outline.iter().zip(snapped.iter_mut()).enumerate() {
-        let off = ((r.x + c) as f32 + 0.5 - own.u) * near;
+        let off = ((r.x + c) as f32 + 0.5 - own_u) * near;
         if off <= 0.5 || off > reach {
             continue;
         }
@@ -282,14 +277,16 @@ pub fn contact_point_on(
     let mut edges = outline.clone();
     if let Some((img, snap)) = image {
         let reach = (snap.reach * r.height as f32).max(snap.min_reach_px);
-        let snapped: Vec<Option<f32>> = edges
+        let mut snapped: Vec<Option<f32>> = edges
             .iter()
             .enumerate()
             .map(|(c, e)| e.and_then(|v| snap.snap(img, r.x + c, v, reach)))
             .collect();
-        let mut snapped = snapped;
         if snap.sunlit {
-            keep_above_own_shadow(mask, travel, &outline, &mut snapped);
+            // The mask's own support point, as `contact_point` finds it.
+            if let Some(own) = support_point(&outline, outline.clone(), r, (nx, ny), columns) {
+                keep_above_own_shadow(r, nx, own.u, &outline, &mut snapped);
+            }
         }
         // The columns where the image shows no edge are left out (see
         // `EdgeSnap`), unless too few show one.
@@ -297,6 +294,20 @@ pub fn contact_point_on(
             edges = snapped;
         }
     }
+    support_point(&outline, edges, r, (nx, ny), columns)
+}
+
+/// The support point along the down normal `n` of the bottom outline
+/// `edges` (one bottom edge per column of region `r`, some left out),
+/// with the spurs left out; `outline` is the mask's own, which stands in
+/// for a neighbour that `edges` leaves out.
+fn support_point(
+    outline: &[Option<f32>],
+    mut edges: Vec<Option<f32>>,
+    r: &Region,
+    (nx, ny): (f32, f32),
+    columns: usize,
+) -> Option<ContactPoint> {
     let along_n =
         |e: &[Option<f32>], c: usize| e[c].map(|v| nx * ((r.x + c) as f32 + 0.5) + ny * v);
     // A column the outline does not continue from is a spur, not the
@@ -310,7 +321,7 @@ pub fn contact_point_on(
             neighbours
                 .into_iter()
                 .flatten()
-                .filter_map(|k| along_n(&edges, k).or_else(|| along_n(&outline, k)))
+                .filter_map(|k| along_n(&edges, k).or_else(|| along_n(outline, k)))
                 .any(|sk| (sk - s).abs() <= MAX_OUTLINE_STEP_PX)
                 .then_some(edges[c])
                 .flatten()
