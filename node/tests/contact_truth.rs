@@ -1,8 +1,9 @@
 #![allow(clippy::unwrap_used)]
 
 //! The contact rule on the renderer's exact tire masks (its object-id
-//! buffer), on `t07` cameras 4 and 6: what the rule itself gets wrong,
-//! apart from what the tire model gets wrong. Needs no models.
+//! buffer), on `t07` cameras 4 and 6 (and, `--ignored`, on chosen
+//! cameras): what the rule itself gets wrong, apart from what the tire
+//! model gets wrong. Needs no models.
 //!
 //! It also holds the simulator to its truth: the truth's contact point is
 //! under the axle on a round tire, so a tire drawn with too few facets
@@ -93,16 +94,47 @@ fn distance(mask: &Mask, u: f64, v: f64) -> f64 {
 /// the camera; on camera 6 (faces in shade) within 0.2 px.
 #[test]
 fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
+    let failures = exact_masks("t07", &[4, 6]);
+    assert!(failures.is_empty(), "{}", failures.join("; "));
+}
+
+/// The same bars on chosen cameras, each vehicle apart:
+/// `DECKWATCH_CONTACT_CAMERAS="t09:5,t09:7"` (scenario:camera, comma
+/// separated; default `t07:4,t07:6`, the test above). `t09:5` fails them
+/// today: its westbound truck, in the near lane with its faces seen nearly
+/// edge-on where the road runs at 54° in the image, lies +3 to +10 cm
+/// along the deck at 20–50 m on the masks alone and +7 to +15 cm at
+/// 30–50 m snapped (`node/README.md`, "The contact rule at grazing
+/// views").
+#[test]
+#[ignore = "a report on chosen cameras, under a minute each: run with --ignored"]
+fn chosen_cameras_contact_rule_on_exact_masks() {
+    let list = std::env::var("DECKWATCH_CONTACT_CAMERAS").unwrap_or("t07:4,t07:6".into());
     let mut failures = Vec::new();
-    for cam in [4u32, 6] {
-        let scenario = Scenario::preset("t07").unwrap();
+    for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (preset, cam) = item
+            .split_once(':')
+            .and_then(|(s, c)| Some((s, c.parse::<u32>().ok()?)))
+            .unwrap_or_else(|| {
+                panic!("DECKWATCH_CONTACT_CAMERAS item {item:?}: want scenario:camera")
+            });
+        failures.extend(exact_masks(preset, &[cam]));
+    }
+    assert!(failures.is_empty(), "{}", failures.join("; "));
+}
+
+/// The checks above on scenario `preset`'s `cams`, per vehicle; the failures.
+fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
+    let mut failures = Vec::new();
+    for &cam in cams {
+        let scenario = Scenario::preset(preset).unwrap();
         let motions = scenario.motions();
         let rig = Rig::new(cam, 1, DEFAULT_SWAY_DEG, 1280, 720).unwrap();
         let mut renderer = Renderer::new(rig.model);
         let look = Look::default();
-        // Per way (mask alone, snapped) and 10 m of ground distance:
-        // signed (du, dv) px and (ex, ey) m.
-        let mut bins: BTreeMap<(&str, u32), Vec<[f64; 4]>> = BTreeMap::new();
+        // Per way (mask alone, snapped), vehicle and 10 m of ground
+        // distance: signed (du, dv) px and (ex, ey) m.
+        let mut bins: BTreeMap<(&str, u32, u32), Vec<[f64; 4]>> = BTreeMap::new();
         // As the pipeline sets it: the sun on the camera's shoulder lights
         // the tire faces it sees.
         let snap = EdgeSnap {
@@ -169,7 +201,7 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
                     let ey = (-j[1][0] * du + j[0][0] * dv) / det;
                     let ground =
                         (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
-                    bins.entry((way, (ground / 10.0) as u32))
+                    bins.entry((way, p.vehicle, (ground / 10.0) as u32))
                         .or_default()
                         .push([du, dv, ex, ey]);
                 }
@@ -179,20 +211,20 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
         // test that passes by scoring nothing.
         let scored: usize = bins
             .iter()
-            .filter(|((way, _), _)| *way == "mask")
+            .filter(|((way, _, _), _)| *way == "mask")
             .map(|(_, e)| e.len())
             .sum();
         if scored < 200 {
             failures.push(format!("cam{cam:02}: only {scored} points scored"));
         }
-        for ((way, bin), e) in &bins {
+        for ((way, vehicle, bin), e) in &bins {
             let n = e.len() as f64;
             let mean = |i: usize| e.iter().map(|s| s[i]).sum::<f64>() / n;
             let mut px: Vec<f64> = e.iter().map(|s| s[0].hypot(s[1])).collect();
             px.sort_by(f64::total_cmp);
             let p95 = px[(px.len() * 95 / 100).min(px.len() - 1)];
             eprintln!(
-                "cam{cam:02} {way:>7} {:>2}–{:<2} m: {} points; pixel p50 {:.2} p95 {:.2}, mean ({:+.2}, {:+.2}) px; world mean ({:+.3}, {:+.3}) m",
+                "cam{cam:02} v{vehicle} {way:>7} {:>2}–{:<2} m: {} points; pixel p50 {:.2} p95 {:.2}, mean ({:+.2}, {:+.2}) px; world mean ({:+.3}, {:+.3}) m",
                 bin * 10,
                 bin * 10 + 10,
                 e.len(),
@@ -211,7 +243,7 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
             };
             if e.len() >= 20 && (p95 > bar || mean(0).abs() > bias || mean(1).abs() > bias) {
                 failures.push(format!(
-                    "cam{cam:02} {way} {}–{} m: p95 {p95:.2} px (≤ {bar}), mean ({:+.2}, {:+.2}) px (within ±{bias})",
+                    "cam{cam:02} v{vehicle} {way} {}–{} m: p95 {p95:.2} px (≤ {bar}), mean ({:+.2}, {:+.2}) px (within ±{bias})",
                     bin * 10,
                     bin * 10 + 10,
                     mean(0),
@@ -224,7 +256,7 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
             // stopped following it (`EdgeSnap::sunlit`).
             if *way == "snapped" && (1..5).contains(bin) && e.len() >= 20 && mean(2).abs() > 0.03 {
                 failures.push(format!(
-                    "cam{cam:02} snapped {}–{} m: mean error along the deck {:+.3} m (within ±0.03)",
+                    "cam{cam:02} v{vehicle} snapped {}–{} m: mean error along the deck {:+.3} m (within ±0.03)",
                     bin * 10,
                     bin * 10 + 10,
                     mean(2)
@@ -232,5 +264,5 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
             }
         }
     }
-    assert!(failures.is_empty(), "{}", failures.join("; "));
+    failures
 }
