@@ -98,9 +98,9 @@ impl Default for DetectSection {
 /// value of 2 accepts every appearance and so disables appearance gating;
 /// 0.3 (the default) separates the built-in colour descriptor of two
 /// trucks while keeping one truck's frames together. `recover_age`,
-/// `union_iou`, `duplicate_iou` and `drop_parts` are this tracker's
-/// additions to the paper's (see [`crate::track::deepsort`]); 0 or false
-/// turns each off.
+/// `piece_iou`, `union_iou`, `duplicate_iou` and `drop_parts`
+/// are this tracker's additions to the paper's (see
+/// [`crate::track::deepsort`]); 0 or false turns each off.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackSection {
@@ -111,6 +111,7 @@ pub struct TrackSection {
     pub n_init: u32,
     pub iou_max_age: u32,
     pub recover_age: u32,
+    pub piece_iou: f32,
     pub union_iou: f32,
     pub duplicate_iou: f32,
     pub drop_parts: bool,
@@ -127,6 +128,7 @@ impl Default for TrackSection {
             n_init: d.n_init,
             iou_max_age: d.iou_max_age,
             recover_age: d.recover_age,
+            piece_iou: d.piece_iou,
             union_iou: d.union_iou,
             duplicate_iou: d.duplicate_iou,
             drop_parts: d.drop_parts,
@@ -580,6 +582,7 @@ impl NodeConfig {
             );
         }
         for (key, v) in [
+            ("track.piece_iou", t.piece_iou),
             ("track.union_iou", t.union_iou),
             ("track.duplicate_iou", t.duplicate_iou),
         ] {
@@ -832,6 +835,7 @@ impl NodeConfig {
                 n_init: t.n_init,
                 iou_max_age: t.iou_max_age,
                 recover_age: t.recover_age,
+                piece_iou: t.piece_iou,
                 union_iou: t.union_iou,
                 duplicate_iou: t.duplicate_iou,
                 drop_parts: t.drop_parts,
@@ -929,6 +933,7 @@ onnxruntime = "libort.so"
             ),
             ("[track]\niou_max_age = 11\n", "track.iou_max_age"),
             ("[track]\nunion_iou = 1.5\n", "track.union_iou"),
+            ("[track]\npiece_iou = -0.1\n", "track.piece_iou"),
             (
                 "[tires]\nocclusion_probe_px = -1\n",
                 "tires.occlusion_probe_px",

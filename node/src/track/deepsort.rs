@@ -67,6 +67,18 @@
 //!     a truck's own.
 //!
 //!   0 (`false`) turns each off.
+//! - *Piece tracks* (`piece_iou`): in the IoU matching, a box that is,
+//!   to IoU `piece_iou`, the hull of a confirmed track's predicted box and
+//!   a tentative track's, each mostly inside it, is the confirmed track's
+//!   vehicle boxed whole, and the tentative track one of its pieces: the
+//!   box goes to the confirmed track, the tentative one gets none (and
+//!   ends). A far truck cut by the top of the frame and boxed in halves
+//!   lost its id without it: its track followed one half, the other half
+//!   started a tentative track, and the whole box, back, overlapped that
+//!   half more and confirmed it (`t12` camera 4, frame 443). The mirror
+//!   of the union rule, which takes the hull of two confirmed tracks'
+//!   boxes for two vehicles; matching confirmed tracks before tentative
+//!   ones outright made three switches (`node/README.md`).
 
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
@@ -90,6 +102,10 @@ pub struct DeepSortParams {
     /// Frames a track lost after `max_age` is kept for a new track to
     /// take its id over (0: none; see the module docs).
     pub recover_age: u32,
+    /// A box this close (IoU) to the hull of a confirmed track's box and
+    /// a tentative one's goes to the confirmed track (0: never; see the
+    /// module docs).
+    pub piece_iou: f32,
     /// A detection this close (IoU) to the hull of two others that fit
     /// two tracks is dropped (0: none; see the module docs).
     pub union_iou: f32,
@@ -111,6 +127,7 @@ impl Default for DeepSortParams {
             n_init: 3,
             iou_max_age: 10,
             recover_age: 90,
+            piece_iou: 0.7,
             union_iou: 0.85,
             duplicate_iou: 0.6,
             drop_parts: true,
@@ -398,17 +415,28 @@ impl DeepSort {
             }
         }
         // IoU matching: tentative tracks, and confirmed ones missed for at
-        // most `iou_max_age` frames.
+        // most `iou_max_age` frames; first (`piece_iou`), a box that is the hull of a
+        // confirmed track's and a tentative one's goes to the confirmed
+        // track, and the tentative one, a piece of its vehicle, to none.
+        let iou_confirmed: Vec<usize> = unmatched_tracks_a
+            .iter()
+            .copied()
+            .filter(|&k| self.tracks[k].time_since_update <= p.iou_max_age)
+            .collect();
+        let (whole, pieces) = if p.piece_iou > 0.0 {
+            self.wholes(&iou_confirmed, &unconfirmed, &unmatched_dets, detections)
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        unmatched_dets.retain(|d| !whole.iter().any(|&(_, wd)| wd == *d));
         let iou_rows: Vec<usize> = unconfirmed
             .iter()
             .copied()
-            .chain(
-                unmatched_tracks_a
-                    .iter()
-                    .copied()
-                    .filter(|&k| self.tracks[k].time_since_update <= p.iou_max_age),
-            )
+            .filter(|k| !pieces.contains(k))
+            .chain(iou_confirmed)
+            .filter(|&k| !whole.iter().any(|&(wk, _)| wk == k))
             .collect();
+        matches.extend(whole);
         let cost: Vec<f32> = iou_rows
             .iter()
             .flat_map(|&k| {
@@ -490,6 +518,53 @@ impl DeepSort {
         }
         self.recover(&confirmed_now);
         self.tracks.retain(|t| t.state != TrackState::Deleted);
+    }
+
+    /// The boxes (of `dets`) that are, to IoU `piece_iou`, the hull of
+    /// the predicted boxes of one of the `confirmed` tracks and one of the
+    /// `tentative` ones, each box of the two mostly inside it, and the
+    /// box of them that the confirmed track fits best: (confirmed track,
+    /// box) pairs, best first, each track and box once; and the tentative
+    /// tracks so found to be pieces.
+    fn wholes(
+        &self,
+        confirmed: &[usize],
+        tentative: &[usize],
+        dets: &[usize],
+        detections: &[TrackInput],
+    ) -> (Vec<(usize, usize)>, Vec<usize>) {
+        let mut found: Vec<(f32, usize, usize, usize)> = Vec::new();
+        for &c in confirmed {
+            let bc = self.tracks[c].predicted_box();
+            // Only the box the confirmed track fits best: where its
+            // vehicle also has a box of its own, a hull is two vehicles.
+            let best = dets.iter().copied().max_by(|&a, &b| {
+                bc.iou(&detections[a].bbox)
+                    .total_cmp(&bc.iou(&detections[b].bbox))
+            });
+            for &u in tentative {
+                let bu = self.tracks[u].predicted_box();
+                let hull = bc.hull(&bu);
+                for d in best {
+                    let db = &detections[d].bbox;
+                    let inside = |b: &BoxXyxy| db.intersection(b) > 0.5 * b.area();
+                    let fit = db.iou(&hull);
+                    if fit >= self.params.piece_iou && inside(&bc) && inside(&bu) {
+                        found.push((fit, c, u, d));
+                    }
+                }
+            }
+        }
+        found.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let (mut whole, mut pieces) = (Vec::new(), Vec::new());
+        for (_, c, u, d) in found {
+            let used = whole.iter().any(|&(wc, wd)| wc == c || wd == d) || pieces.contains(&u);
+            if !used {
+                whole.push((c, d));
+                pieces.push(u);
+            }
+        }
+        (whole, pieces)
     }
 
     /// Tracks confirmed in this update (indices into `tracks`) take over
@@ -1057,6 +1132,66 @@ mod tests {
             // The coasting track is gone, not doubled.
             assert_eq!(ds.tracks().len(), 1 + usize::from(recover_age == 0));
         }
+    }
+
+    #[test]
+    fn a_truck_boxed_in_halves_then_whole_keeps_its_confirmed_track() {
+        // t12 camera 4, frames 436–443: a far truck cut by the top of the
+        // frame; its track follows the left half, the right half alone
+        // starts a tentative track, then the truck is boxed whole, and
+        // that box overlaps the right half more (IoU 0.55 against 0.40).
+        let b = scored;
+        let left = b(256.0, 0.0, 339.0, 59.0, 0.6);
+        let right = b(318.0, -1.0, 420.0, 65.0, 0.6);
+        let whole = b(261.0, -3.0, 414.0, 70.0, 0.8);
+        for first in [true, false] {
+            let mut ds = DeepSort::new(DeepSortParams {
+                piece_iou: if first { 0.7 } else { 0.0 },
+                ..DeepSortParams::default()
+            });
+            for _ in 0..8 {
+                ds.update(std::slice::from_ref(&left));
+            }
+            ds.update(&[left.clone(), right.clone()]);
+            ds.update(std::slice::from_ref(&right));
+            ds.update(std::slice::from_ref(&whole));
+            let now = confirmed(&ds);
+            if first {
+                assert_eq!(now, vec![(1, 0)], "tracks {:?}", ds.tracks());
+            } else {
+                // One assignment: the tentative track takes the whole box
+                // and is confirmed on it.
+                assert_eq!(now, vec![(2, 0)], "tracks {:?}", ds.tracks());
+            }
+        }
+    }
+
+    #[test]
+    fn a_hull_of_two_vehicles_each_boxed_too_is_no_whole_of_one() {
+        // t11 camera 10, frames 100–103: the far truck tracked, the near
+        // one entering (tentative), and besides each one's own box the
+        // hull of both. The far truck's track takes its own box, not the
+        // hull (its box's aspect changed, so the appearance cascade's gate
+        // left it to the IoU match), and the near truck's track is no
+        // piece of it.
+        let b = scored;
+        let far = b(88.0, 69.0, 619.0, 360.0, 0.6);
+        let near = b(-21.0, 348.0, 506.0, 726.0, 0.6);
+        let mut ds = DeepSort::new(DeepSortParams::default());
+        for _ in 0..8 {
+            ds.update(std::slice::from_ref(&far));
+        }
+        ds.update(&[far.clone(), near.clone()]);
+        let own = b(39.0, 70.0, 595.0, 320.0, 0.77);
+        let hull = b(9.0, 68.0, 583.0, 735.0, 0.74);
+        let near_own = b(4.0, 290.0, 569.0, 723.0, 0.6);
+        ds.update(&[own, hull, near_own]);
+        let far_track = ds.tracks().iter().find(|t| t.id == 1).unwrap();
+        assert_eq!(far_track.detection, Some(0), "tracks {:?}", ds.tracks());
+        // The near truck's track goes on (on the hull: its own box, under
+        // it at IoU 0.64, is dropped as its duplicate).
+        let near_track = ds.tracks().iter().find(|t| t.id == 2).unwrap();
+        assert!(near_track.detection.is_some(), "tracks {:?}", ds.tracks());
     }
 
     #[test]
