@@ -10,7 +10,11 @@
 //! (16 gave a flat bottom 20 cm long, touching the road up to 10 cm ahead
 //! of or behind the axle) fails here, within 10 m of the camera first.
 
+mod common;
+
 use std::collections::BTreeMap;
+
+use common::chosen_cameras;
 
 use deckwatch_node::detect::yolo::Rgb;
 use deckwatch_node::detect::yolo::{Mask, Region};
@@ -109,16 +113,9 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
 #[test]
 #[ignore = "a report on chosen cameras, under a minute each: run with --ignored"]
 fn chosen_cameras_contact_rule_on_exact_masks() {
-    let list = std::env::var("DECKWATCH_CONTACT_CAMERAS").unwrap_or("t07:4,t07:6".into());
     let mut failures = Vec::new();
-    for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let (preset, cam) = item
-            .split_once(':')
-            .and_then(|(s, c)| Some((s, c.parse::<u32>().ok()?)))
-            .unwrap_or_else(|| {
-                panic!("DECKWATCH_CONTACT_CAMERAS item {item:?}: want scenario:camera")
-            });
-        failures.extend(exact_masks(preset, &[cam]));
+    for (preset, cam) in chosen_cameras("DECKWATCH_CONTACT_CAMERAS", "t07:4,t07:6") {
+        failures.extend(exact_masks(&preset, &[cam]));
     }
     assert!(failures.is_empty(), "{}", failures.join("; "));
 }

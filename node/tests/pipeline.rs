@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::{percentile, tire_model, vehicle_model, DecodedStream};
+use common::{chosen_cameras, percentile, tire_model, vehicle_model, DecodedStream};
 use deckwatch_node::detect::yolo::Rgb;
 use deckwatch_node::pipeline::{Frame, Pipeline, PipelineParams};
 use deckwatch_proto::SyncState;
@@ -359,21 +359,15 @@ fn t07_cameras_4_and_6_contact_points_meet_the_bars() {
 #[test]
 #[ignore = "a report on chosen cameras, a minute each: run with --ignored"]
 fn chosen_cameras_contact_points_are_honest() {
-    let list = std::env::var("DECKWATCH_PIPELINE_CAMERAS").unwrap_or("t09:5,t09:7".into());
     let mut failures = Vec::new();
-    for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let (scenario, cam) = item
-            .split_once(':')
-            .and_then(|(s, c)| Some((s, c.parse::<u32>().ok()?)))
-            .unwrap_or_else(|| {
-                panic!("DECKWATCH_PIPELINE_CAMERAS item {item:?}: want scenario:camera")
-            });
+    for (scenario, cam) in chosen_cameras("DECKWATCH_PIPELINE_CAMERAS", "t09:5,t09:7") {
+        let (scenario, item) = (scenario.as_str(), format!("{scenario}:{cam}"));
         let run = run_camera(scenario, cam);
         run.report(scenario, cam);
         if run.found == 0 {
             failures.push(format!("{item}: no tire found"));
         }
-        failures.extend(run.dishonest_bins(item));
+        failures.extend(run.dishonest_bins(&item));
     }
     assert!(failures.is_empty(), "{}", failures.join("; "));
 }

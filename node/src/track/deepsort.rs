@@ -538,20 +538,19 @@ impl DeepSort {
             let bc = self.tracks[c].predicted_box();
             // Only the box the confirmed track fits best: where its
             // vehicle also has a box of its own, a hull is two vehicles.
-            let best = dets.iter().copied().max_by(|&a, &b| {
+            let Some(d) = dets.iter().copied().max_by(|&a, &b| {
                 bc.iou(&detections[a].bbox)
                     .total_cmp(&bc.iou(&detections[b].bbox))
-            });
+            }) else {
+                continue;
+            };
+            let db = &detections[d].bbox;
+            let inside = |b: &BoxXyxy| db.intersection(b) > 0.5 * b.area();
             for &u in tentative {
                 let bu = self.tracks[u].predicted_box();
-                let hull = bc.hull(&bu);
-                for d in best {
-                    let db = &detections[d].bbox;
-                    let inside = |b: &BoxXyxy| db.intersection(b) > 0.5 * b.area();
-                    let fit = db.iou(&hull);
-                    if fit >= self.params.piece_iou && inside(&bc) && inside(&bu) {
-                        found.push((fit, c, u, d));
-                    }
+                let fit = db.iou(&bc.hull(&bu));
+                if fit >= self.params.piece_iou && inside(&bc) && inside(&bu) {
+                    found.push((fit, c, u, d));
                 }
             }
         }

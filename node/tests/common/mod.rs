@@ -201,3 +201,19 @@ pub fn zenoh_listener(port: u16) -> zenoh::Session {
         .unwrap();
     zenoh::open(c).wait().unwrap()
 }
+
+/// The cameras named in environment variable `var` (`scenario:camera`,
+/// comma separated), or in `default` when it is unset; panics on an item
+/// of another form, naming it.
+pub fn chosen_cameras(var: &str, default: &str) -> Vec<(String, u32)> {
+    let list = std::env::var(var).unwrap_or_else(|_| default.to_string());
+    list.split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|item| {
+            item.split_once(':')
+                .and_then(|(s, c)| Some((s.to_string(), c.parse::<u32>().ok()?)))
+                .unwrap_or_else(|| panic!("{var} item {item:?}: want scenario:camera"))
+        })
+        .collect()
+}
