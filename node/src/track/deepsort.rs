@@ -415,9 +415,10 @@ impl DeepSort {
             }
         }
         // IoU matching: tentative tracks, and confirmed ones missed for at
-        // most `iou_max_age` frames; first (`piece_iou`), a box that is the hull of a
-        // confirmed track's and a tentative one's goes to the confirmed
-        // track, and the tentative one, a piece of its vehicle, to none.
+        // most `iou_max_age` frames. First (`piece_iou`), a box that is the
+        // hull of a confirmed track's and a tentative one's goes to the
+        // confirmed track, and the tentative one, a piece of its vehicle,
+        // to none.
         let iou_confirmed: Vec<usize> = unmatched_tracks_a
             .iter()
             .copied()
@@ -433,8 +434,11 @@ impl DeepSort {
             .iter()
             .copied()
             .filter(|k| !pieces.contains(k))
-            .chain(iou_confirmed)
-            .filter(|&k| !whole.iter().any(|&(wk, _)| wk == k))
+            .chain(
+                iou_confirmed
+                    .into_iter()
+                    .filter(|&k| !whole.iter().any(|&(wk, _)| wk == k)),
+            )
             .collect();
         matches.extend(whole);
         let cost: Vec<f32> = iou_rows
@@ -533,6 +537,10 @@ impl DeepSort {
         dets: &[usize],
         detections: &[TrackInput],
     ) -> (Vec<(usize, usize)>, Vec<usize>) {
+        let tentative: Vec<(usize, BoxXyxy)> = tentative
+            .iter()
+            .map(|&u| (u, self.tracks[u].predicted_box()))
+            .collect();
         let mut found: Vec<(f32, usize, usize, usize)> = Vec::new();
         for &c in confirmed {
             let bc = self.tracks[c].predicted_box();
@@ -546,8 +554,7 @@ impl DeepSort {
             };
             let db = &detections[d].bbox;
             let inside = |b: &BoxXyxy| db.intersection(b) > 0.5 * b.area();
-            for &u in tentative {
-                let bu = self.tracks[u].predicted_box();
+            for &(u, bu) in &tentative {
                 let fit = db.iou(&bc.hull(&bu));
                 if fit >= self.params.piece_iou && inside(&bc) && inside(&bu) {
                     found.push((fit, c, u, d));
