@@ -60,9 +60,14 @@
 //!     that vehicle (`t12` camera 4: the far truck boxed in two halves,
 //!     or whole and in halves, each half starting a second track on it).
 //!   - *Duplicates* (`duplicate_iou`): then, of two boxes overlapping by
-//!     more than `duplicate_iou`, the lower-scored is dropped (the far
-//!     truck cut by the top of the frame is boxed twice, at IoU
-//!     0.64–0.68, under NMS's 0.7, on `t09` and `t10` camera 7). This
+//!     more than `duplicate_iou`, the smaller is dropped, of two the same
+//!     size the lower-scored (the far truck cut by the top of the frame
+//!     is boxed twice, at IoU 0.64–0.70, under NMS's 0.7, on `t09` and
+//!     `t10` camera 7). The larger, not the better-scored: such a pair is
+//!     the truck whole and one of its pieces, and the piece may score a
+//!     little higher (`t10` camera 7, frame 202: 0.54 against 0.52); kept,
+//!     it started a second track on the truck, whose own track coasted on
+//!     another piece's box 84 px off, beyond its recovery gate. This
 //!     comes last: NMS at `duplicate_iou` would keep a union box and drop
 //!     a truck's own.
 //!
@@ -109,8 +114,9 @@ pub struct DeepSortParams {
     /// A detection this close (IoU) to the hull of two others that fit
     /// two tracks is dropped (0: none; see the module docs).
     pub union_iou: f32,
-    /// A detection overlapping a better-scored one by more than this
-    /// (IoU) is dropped (0: none; see the module docs).
+    /// A detection overlapping a larger one (or one the same size and
+    /// better scored) by more than this (IoU) is dropped (0: none; see
+    /// the module docs).
     pub duplicate_iou: f32,
     /// Drop detections that are parts of a tracked vehicle boxed better
     /// by another (see the module docs).
@@ -664,8 +670,8 @@ impl DeepSort {
 /// others that fit two of the `tracked` (predicted boxes of confirmed
 /// tracks; `union_iou`), not a part of a tracked vehicle that another
 /// detection boxes better (`drop_parts`; `lost`: kept tracks' predicted
-/// boxes), and not overlapping a better-scored one by more than
-/// `duplicate_iou` (see the module docs).
+/// boxes), and not overlapping a larger one (or one the same size and
+/// better scored) by more than `duplicate_iou` (see the module docs).
 fn kept_detections(
     dets: &[TrackInput],
     tracked: &[BoxXyxy],
@@ -681,7 +687,15 @@ fn kept_detections(
         kept.retain(|d| !parts.contains(d));
     }
     if p.duplicate_iou > 0.0 {
-        kept.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
+        // The larger box first: it boxes more of the vehicle.
+        kept.sort_by(|&a, &b| {
+            dets[b]
+                .bbox
+                .area()
+                .total_cmp(&dets[a].bbox.area())
+                .then(dets[b].score.total_cmp(&dets[a].score))
+                .then(a.cmp(&b))
+        });
         let boxes: Vec<BoxXyxy> = kept.iter().map(|&d| dets[d].bbox).collect();
         let chosen = greedy_nms(&boxes, p.duplicate_iou, usize::MAX);
         kept = chosen.into_iter().map(|i| kept[i]).collect();
@@ -1173,6 +1187,32 @@ mod tests {
     }
 
     #[test]
+    fn a_truck_boxed_whole_and_in_a_better_scored_piece_keeps_its_track() {
+        // t10 camera 7, frames 192–202: a far truck cut by the top of the
+        // frame, its track coasting on a box over its right part; a
+        // tentative track begins on its left part; then it is boxed over
+        // the left part (0.54) and whole (0.52), the two at IoU 0.70. As
+        // duplicates by score the whole box went, the tentative track was
+        // confirmed on the piece, 84 px from the coasting track's centre,
+        // outside its recovery gate, and the truck changed id.
+        let b = scored;
+        let right = b(795.0, 1.0, 906.0, 66.0, 0.51);
+        let mut ds = DeepSort::new(DeepSortParams::default());
+        for _ in 0..8 {
+            ds.update(std::slice::from_ref(&right));
+        }
+        for _ in 0..7 {
+            ds.update(&[]);
+        }
+        ds.update(&[b(697.0, 5.0, 809.0, 82.0, 0.53)]);
+        ds.update(&[b(699.0, 4.0, 811.0, 82.0, 0.56)]);
+        let left = b(701.0, 1.0, 832.0, 83.0, 0.54);
+        let whole = b(702.0, -2.0, 884.0, 81.0, 0.52);
+        ds.update(&[left, whole]);
+        assert_eq!(confirmed(&ds), vec![(1, 1)], "tracks {:?}", ds.tracks());
+    }
+
+    #[test]
     fn a_hull_of_two_vehicles_each_boxed_too_is_no_whole_of_one() {
         // t11 camera 10, frames 100–103: the far truck tracked, the near
         // one entering (tentative), and besides each one's own box the
@@ -1195,13 +1235,13 @@ mod tests {
         let far_track = ds.tracks().iter().find(|t| t.id == 1).unwrap();
         assert_eq!(far_track.detection, Some(0), "tracks {:?}", ds.tracks());
         // The near truck's track goes on (on the hull: its own box, under
-        // it at IoU 0.64, is dropped as its duplicate).
+        // it at IoU 0.64 and smaller, is dropped as its duplicate).
         let near_track = ds.tracks().iter().find(|t| t.id == 2).unwrap();
         assert!(near_track.detection.is_some(), "tracks {:?}", ds.tracks());
     }
 
     #[test]
-    fn of_two_overlapping_boxes_the_lower_scored_is_dropped() {
+    fn of_two_overlapping_boxes_the_larger_else_the_higher_scored_is_kept() {
         // t09 camera 7, frame 415: the far truck boxed twice (IoU 0.64).
         let b = scored;
         let dets = [
@@ -1211,6 +1251,19 @@ mod tests {
         ];
         let p = DeepSortParams::default();
         assert_eq!(kept_detections(&dets, &[], &[], &p), vec![0, 1]);
+        // t10 camera 7, frame 202: the far truck boxed over its left part
+        // and, a little lower scored, whole (IoU 0.70): the whole stays.
+        let piece_and_whole = [
+            b(701.0, 1.0, 832.0, 83.0, 0.54),
+            b(702.0, -2.0, 884.0, 81.0, 0.52),
+        ];
+        assert_eq!(kept_detections(&piece_and_whole, &[], &[], &p), vec![1]);
+        // Of two boxes the same size, the higher scored.
+        let shifted = [
+            b(700.0, 0.0, 800.0, 80.0, 0.6),
+            b(710.0, 0.0, 810.0, 80.0, 0.7),
+        ];
+        assert_eq!(kept_detections(&shifted, &[], &[], &p), vec![1]);
         let off = DeepSortParams {
             duplicate_iou: 0.0,
             ..p
