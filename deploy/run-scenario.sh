@@ -12,7 +12,9 @@
 # Needs the release binaries (`cargo build --release`); deploy/demo.sh and
 # deploy/eval.sh build them first. Env: DECKWATCH_ORT_LIB (ONNX Runtime
 # library), DECKWATCH_PORT (Zenoh port on 127.0.0.1, default 17447),
-# DECKWATCH_SUN_SIDE (N or S: the nodes' [tires] sun_side; unset: off).
+# DECKWATCH_SUN_SIDE (N or S: the nodes' [tires] sun_side; unset: off);
+# DECKWATCH_NODE_TIRES (more lines for the nodes' [tires] section, e.g.
+# 'rule_error = "centre"').
 set -euo pipefail
 
 if [ $# -lt 3 ]; then
@@ -45,10 +47,14 @@ mapfile -t CAMS < <(cd "$OUT/render" && ls -d cam[0-9][0-9] | sort)
 BRIDGE="$(sed -n 's/^bridge = "\(.*\)"/\1/p' "$OUT/render/${CAMS[0]}/camera.toml")"
 # `[tires] sun_side` only when asked for (DECKWATCH_SUN_SIDE; the render's
 # own is in its scenario.toml): see node/README.md, "The sunlit face".
-TIRES=""
+TIRES="[tires]"
 if [ -n "${DECKWATCH_SUN_SIDE:-}" ]; then
-  TIRES="[tires]
+  TIRES="$TIRES
 sun_side = \"$DECKWATCH_SUN_SIDE\""
+fi
+if [ -n "${DECKWATCH_NODE_TIRES:-}" ]; then
+  TIRES="$TIRES
+$DECKWATCH_NODE_TIRES"
 fi
 LIST="$(printf '"%s", ' "${CAMS[@]}")"
 cat > "$OUT/aggregator.toml" <<TOML

@@ -27,9 +27,10 @@ use serde::{Deserialize, Serialize};
 use crate::deck::mapping::MapperParams;
 use crate::detect::yolo::DecodeParams;
 use crate::motion::MotionParams;
-use crate::pipeline::{PipelineParams, SecondPass};
+use crate::pipeline::{DrawnTire, PipelineParams, SecondPass};
 use crate::tires::contact::EdgeSnap;
 use crate::tires::hub::HubParams;
+use crate::tires::silhouette::{Sampling, TireShape};
 use crate::track::deepsort::DeepSortParams;
 
 pub use deckwatch_proto::config::ConfigError;
@@ -170,6 +171,15 @@ pub struct TiresSection {
     /// Place each contact point along the road under the tire's hub
     /// ([`crate::tires::hub`]); off by default.
     pub hub: bool,
+    /// Take the contact rule's own error out of each point, drawing the
+    /// tire standing where the point maps ([`crate::tires::silhouette`]):
+    /// `"area"` for a camera, whose pixels integrate over their area;
+    /// `"centre"` for renders sampled at pixel centres (the simulator's);
+    /// `"off"` keeps the rule's point.
+    pub rule_error: RuleError,
+    /// The tire drawn for `rule_error`: radius and width, metres.
+    pub tire_radius_m: f64,
+    pub tire_width_m: f64,
     /// A tire matches its previous track within this share of its width.
     pub tire_gate: f32,
     /// Publish only the tires on the side facing the camera
@@ -198,12 +208,35 @@ impl Default for TiresSection {
             edge_snap_min_step: d.edge_snap.unwrap_or_default().min_step,
             sun_side: d.sun_side,
             hub: d.hub.is_some(),
+            rule_error: match d.drawn_tire {
+                None => RuleError::Off,
+                Some(DrawnTire {
+                    sampling: Sampling::Area,
+                    ..
+                }) => RuleError::Area,
+                Some(DrawnTire {
+                    sampling: Sampling::Centre,
+                    ..
+                }) => RuleError::Centre,
+            },
+            tire_radius_m: d.drawn_tire.unwrap_or_default().shape.radius_m,
+            tire_width_m: d.drawn_tire.unwrap_or_default().shape.width_m,
             tire_gate: d.tire_gate,
             near_side_only: d.near_side_only,
             hidden_sigma_factor: d.hidden_sigma_factor,
             occlusion_probe_px: d.occlusion_probe_px,
         }
     }
+}
+
+/// `[tires] rule_error`: how the tire is drawn to take the contact
+/// rule's own error out, if at all.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RuleError {
+    Off,
+    Area,
+    Centre,
 }
 
 /// `[mapping]`: phase 1.
@@ -663,6 +696,17 @@ impl NodeConfig {
                 format!("{} is not a distance of 0 or more", ti.occlusion_probe_px),
             );
         }
+        for (key, v) in [
+            ("tires.tire_radius_m", ti.tire_radius_m),
+            ("tires.tire_width_m", ti.tire_width_m),
+        ] {
+            if !(v.is_finite() && (0.05..=2.0).contains(&v)) {
+                return bad(
+                    key,
+                    format!("{v} is not a tire's size in metres (0.05 to 2)"),
+                );
+            }
+        }
         if !(ti.tire_gate.is_finite() && ti.tire_gate > 0.0) {
             return bad(
                 "tires.tire_gate",
@@ -848,6 +892,23 @@ impl NodeConfig {
             }),
             sun_side: self.tires.sun_side,
             hub: self.tires.hub.then(HubParams::default),
+            drawn_tire: {
+                let shape = TireShape {
+                    radius_m: self.tires.tire_radius_m,
+                    width_m: self.tires.tire_width_m,
+                };
+                match self.tires.rule_error {
+                    RuleError::Off => None,
+                    RuleError::Area => Some(DrawnTire {
+                        shape,
+                        sampling: Sampling::Area,
+                    }),
+                    RuleError::Centre => Some(DrawnTire {
+                        shape,
+                        sampling: Sampling::Centre,
+                    }),
+                }
+            },
             contact_sigma_px: self.tires.contact_sigma_px,
             contact_sigma_cells: self.tires.contact_sigma_cells,
             second_pass: (self.tires.second_pass_min_cell_px > 0.0).then(|| SecondPass {
@@ -938,6 +999,8 @@ onnxruntime = "libort.so"
                 "[tires]\nocclusion_probe_px = -1\n",
                 "tires.occlusion_probe_px",
             ),
+            ("[tires]\ntire_radius_m = 0\n", "tires.tire_radius_m"),
+            ("[tires]\ntire_width_m = 5\n", "tires.tire_width_m"),
         ];
         for (extra, key) in cases {
             let e = NodeConfig::from_toml(&format!("{MIN}{extra}"), &p).expect_err(extra);
@@ -950,6 +1013,32 @@ onnxruntime = "libort.so"
         let e = NodeConfig::from_toml(&MIN.replace("t.onnx", "gone.onnx"), &p)
             .expect_err("missing model");
         assert_eq!(e.key.as_deref(), Some("models.tire"), "{e}");
+    }
+
+    #[test]
+    fn the_rule_error_is_drawn_only_when_asked_for() {
+        let d = dir_with_files();
+        let p = d.path().join("node.toml");
+        let params = |extra: &str| {
+            NodeConfig::from_toml(&format!("{MIN}{extra}"), &p)
+                .expect("valid")
+                .pipeline_params(&[])
+                .expect("params")
+                .drawn_tire
+        };
+        assert_eq!(params(""), None);
+        let drawn =
+            params("[tires]\nrule_error = \"centre\"\ntire_radius_m = 0.45\n").expect("drawn");
+        assert_eq!(drawn.sampling, Sampling::Centre);
+        assert_eq!(drawn.shape.radius_m, 0.45);
+        assert_eq!(drawn.shape.width_m, TireShape::default().width_m);
+        assert_eq!(
+            params("[tires]\nrule_error = \"area\"\n").map(|t| t.sampling),
+            Some(Sampling::Area)
+        );
+        assert!(
+            NodeConfig::from_toml(&format!("{MIN}[tires]\nrule_error = \"on\"\n"), &p).is_err()
+        );
     }
 
     #[test]

@@ -46,6 +46,7 @@ use crate::tires::contact::{contact_point_on, ContactPoint, EdgeSnap};
 use crate::tires::hidden::{contact_on_another, hidden_behind};
 use crate::tires::hub::{hub_centre, HubParams};
 use crate::tires::side::NearSide;
+use crate::tires::silhouette::{without_rule_error, Sampling, TireShape};
 use crate::track::appearance::{ColourHistogram, Embedder};
 use crate::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
 
@@ -95,6 +96,14 @@ pub struct PipelineParams {
     /// 6.6 / 10.2 cm, but the `t13` lane change from 15.3 / 15.8 to
     /// 31.2 / 43.5 cm with a gap in the output (`node/README.md`).
     pub hub: Option<HubParams>,
+    /// Take the contact rule's own error out of each point: the tire drawn
+    /// standing where the point maps, and the rule's point on that drawing
+    /// against the drawn contact ([`crate::tires::silhouette`]); `None`
+    /// (the default) keeps the rule's point. It takes the simulator's
+    /// exact masks to within ±2.5 cm along the deck, but on the tire
+    /// model's masks it helps `t09` and costs `t07` camera 6 (within
+    /// 30 m p95 9.6 → 10.4 cm; `node/README.md`, "Drawing the tire").
+    pub drawn_tire: Option<DrawnTire>,
     /// A tire matches its track of the previous frame within this share of
     /// its box width.
     pub tire_gate: f32,
@@ -134,6 +143,7 @@ impl Default for PipelineParams {
             edge_snap: Some(EdgeSnap::default()),
             sun_side: None,
             hub: None,
+            drawn_tire: None,
             tire_gate: 0.6,
             near_side_only: true,
             hidden_sigma_factor: 1.0,
@@ -503,6 +513,10 @@ impl Perception {
                 let cp = mask
                     .as_ref()
                     .and_then(|m| contact_point_on(m, road, snap.as_ref().map(|s| (img, s))));
+                let cp = match (cp, &self.params.drawn_tire) {
+                    (Some(c), Some(dt)) => Some(drawn_out(&mapping, c, road, side, dt)),
+                    _ => cp,
+                };
                 let cp = match (cp, &mask, &self.params.hub) {
                     (Some(c), Some(m), Some(hp)) => Some(
                         under_hub(&mapping, img, m, c, road, hp, d.bbox.x2 - d.bbox.x1)
@@ -769,6 +783,44 @@ impl Perception {
                 (id, axle)
             })
             .collect()
+    }
+}
+
+/// How [`PipelineParams::drawn_tire`] draws a tire.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DrawnTire {
+    pub shape: TireShape,
+    pub sampling: Sampling,
+}
+
+/// `cp` less the contact rule's own error on a tire drawn standing where
+/// it maps ([`without_rule_error`]), the tire's outer face towards the
+/// camera's shoulder `side`.
+fn drawn_out(
+    mapping: &DeckMapping,
+    cp: ContactPoint,
+    road: (f32, f32),
+    side: Side,
+    dt: &DrawnTire,
+) -> ContactPoint {
+    let outward = match side {
+        Side::N => 1.0,
+        Side::S => -1.0,
+    };
+    let (u, v) = cp.opencv();
+    let (u, v) = without_rule_error(
+        (f64::from(u), f64::from(v)),
+        &|u, v| mapping.map(u, v, [[0.0; 2]; 2]).map(|p| (p.x, p.y)),
+        &|x, y, h| mapping.project_above(x, y, h),
+        outward,
+        dt.shape,
+        road,
+        dt.sampling,
+    );
+    ContactPoint {
+        u: (u + 0.5) as f32,
+        v: (v + 0.5) as f32,
+        ..cp
     }
 }
 

@@ -18,8 +18,10 @@ use common::chosen_cameras;
 
 use deckwatch_node::detect::yolo::Rgb;
 use deckwatch_node::detect::yolo::{Mask, Region};
-use deckwatch_node::tires::contact::{contact_point_on, EdgeSnap};
+use deckwatch_node::tires::contact::{contact_point_on, ContactPoint, EdgeSnap};
 use deckwatch_node::tires::hub::{hub_centre, HubParams};
+use deckwatch_node::tires::silhouette::{drawn_contact, without_rule_error, Sampling, TireShape};
+use deckwatch_proto::Side;
 use deckwatch_sim::math::v3;
 use deckwatch_sim::mesh::decode_id;
 use deckwatch_sim::record::{pixel_truth, render_frame};
@@ -96,6 +98,12 @@ fn distance(mask: &Mask, u: f64, v: f64) -> f64 {
 /// shoulder, tire faces in sun) the image's edge lies +0.2–0.5 px right
 /// and +0.2–0.7 px down from the id buffer's at 10–70 m, 4–13 cm towards
 /// the camera; on camera 6 (faces in shade) within 0.2 px.
+///
+/// With the rule's own error drawn out ([`without_rule_error`], as `[tires]
+/// rule_error = "centre"` does: the renderer samples pixel centres), the
+/// mask bars, and a mean error along the deck within ±3 cm at 10–50 m.
+/// And the drawing itself: the tire of its own shape drawn at its truth
+/// puts the rule's point where the exact mask does (median ≤ 0.05 px).
 #[test]
 fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
     let failures = exact_masks("t07", &[4, 6]);
@@ -132,6 +140,9 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
         // Per way (mask alone, snapped), vehicle and 10 m of ground
         // distance: signed (du, dv) px and (ex, ey) m.
         let mut bins: BTreeMap<(&str, u32, u32), Vec<[f64; 4]>> = BTreeMap::new();
+        // Per point: how far the rule's point on the tire drawn at its
+        // truth lies from its point on the exact mask, px.
+        let mut drawing: Vec<f64> = Vec::new();
         // As the pipeline sets it: the sun on the camera's shoulder lights
         // the tire faces it sees.
         let snap = EdgeSnap {
@@ -167,14 +178,85 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                     let (a, b) = (px(c), px(c + v3(0.0, 0.0, 1.0)));
                     ((b.0 - a.0) as f32, (b.1 - a.1) as f32)
                 };
+                // The pixel error's deck error, through the local Jacobian.
+                let j = {
+                    let h = 0.01;
+                    let (ax, bx) = (px(c + v3(h, 0.0, 0.0)), px(c + v3(0.0, h, 0.0)));
+                    [
+                        [(ax.0 - u) / h, (bx.0 - u) / h],
+                        [(ax.1 - v) / h, (bx.1 - v) / h],
+                    ]
+                };
+                let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+                let to_deck = |du: f64, dv: f64| {
+                    (
+                        (j[1][1] * du - j[0][1] * dv) / det,
+                        (-j[1][0] * du + j[0][0] * dv) / det,
+                    )
+                };
+                // The rule's error drawn (`[tires] rule_error = "centre"`:
+                // the renderer samples pixel centres), as the pipeline does
+                // it: a tire of the default shape, its outer face towards
+                // the camera, where the point maps.
+                let project = |x: f64, y: f64, h: f64| rig.pixel(&pose, v3(x, y, h)).0;
+                let outward = if p.side == Side::N { 1.0 } else { -1.0 };
+                let drawn_out = |cp: ContactPoint| {
+                    let (gu, gv) = cp.opencv();
+                    let (gu, gv) = without_rule_error(
+                        (f64::from(gu), f64::from(gv)),
+                        &|gu, gv| {
+                            let (ex, ey) = to_deck(gu - u, gv - v);
+                            Some((p.x + ex, p.y + ey))
+                        },
+                        &project,
+                        outward,
+                        TireShape::default(),
+                        road,
+                        Sampling::Centre,
+                    );
+                    ContactPoint {
+                        u: gu as f32 + 0.5,
+                        v: gv as f32 + 0.5,
+                        ..cp
+                    }
+                };
+                // The drawing itself: the tire of its own shape drawn at the
+                // truth is the exact mask, so the rule puts the same point
+                // on both.
+                let axle = &motions[p.vehicle as usize - 1].spec.axles[p.axle as usize];
+                let own = TireShape {
+                    radius_m: axle.tire_radius,
+                    width_m: axle.tire_width,
+                };
+                if let (Some(d), Some(cp)) = (
+                    drawn_contact(
+                        &project,
+                        p.x,
+                        p.y,
+                        outward,
+                        own,
+                        road,
+                        Sampling::Centre,
+                        (0.0, 0.0),
+                    ),
+                    contact_point_on(mask, road, None),
+                ) {
+                    let (gu, gv) = cp.opencv();
+                    drawing.push((f64::from(gu) - d.0).hypot(f64::from(gv) - d.1));
+                }
                 for (way, image) in [
                     ("mask", None),
                     ("snapped", Some((&rgb, &snap))),
                     ("hub", Some((&rgb, &snap))),
+                    ("drawn", None),
+                    ("drawn, snapped", Some((&rgb, &snap))),
                 ] {
                     let Some(mut cp) = contact_point_on(mask, road, image) else {
                         continue;
                     };
+                    if way.starts_with("drawn") {
+                        cp = drawn_out(cp);
+                    }
                     if way == "hub" {
                         let Some(h) = hub_centre(mask, &rgb, &HubParams::default()) else {
                             continue;
@@ -186,16 +268,7 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                     }
                     let (gu, gv) = cp.opencv();
                     let (du, dv) = (f64::from(gu) - u, f64::from(gv) - v);
-                    // Pixel error to the deck through the local Jacobian.
-                    let h = 0.01;
-                    let (ax, bx) = (px(c + v3(h, 0.0, 0.0)), px(c + v3(0.0, h, 0.0)));
-                    let j = [
-                        [(ax.0 - u) / h, (bx.0 - u) / h],
-                        [(ax.1 - v) / h, (bx.1 - v) / h],
-                    ];
-                    let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-                    let ex = (j[1][1] * du - j[0][1] * dv) / det;
-                    let ey = (-j[1][0] * du + j[0][0] * dv) / det;
+                    let (ex, ey) = to_deck(du, dv);
                     let ground =
                         (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
                     bins.entry((way, p.vehicle, (ground / 10.0) as u32))
@@ -214,6 +287,20 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
         if scored < 200 {
             failures.push(format!("cam{cam:02}: only {scored} points scored"));
         }
+        drawing.sort_by(f64::total_cmp);
+        let drawn_p50 = drawing
+            .get(drawing.len() / 2)
+            .copied()
+            .unwrap_or(f64::INFINITY);
+        eprintln!(
+            "cam{cam:02}: the tire drawn at its truth against its exact mask, the rule's points {drawn_p50:.3} px apart (median of {})",
+            drawing.len()
+        );
+        if drawn_p50 > 0.05 {
+            failures.push(format!(
+                "cam{cam:02}: the tire drawn at its truth puts the rule's point {drawn_p50:.3} px (median) from the exact mask's (≤ 0.05)"
+            ));
+        }
         for ((way, vehicle, bin), e) in &bins {
             let n = e.len() as f64;
             let mean = |i: usize| e.iter().map(|s| s[i]).sum::<f64>() / n;
@@ -221,7 +308,7 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
             px.sort_by(f64::total_cmp);
             let p95 = px[(px.len() * 95 / 100).min(px.len() - 1)];
             eprintln!(
-                "cam{cam:02} v{vehicle} {way:>7} {:>2}–{:<2} m: {} points; pixel p50 {:.2} p95 {:.2}, mean ({:+.2}, {:+.2}) px; world mean ({:+.3}, {:+.3}) m",
+                "cam{cam:02} v{vehicle} {way:>14} {:>2}–{:<2} m: {} points; pixel p50 {:.2} p95 {:.2}, mean ({:+.2}, {:+.2}) px; world mean ({:+.3}, {:+.3}) m",
                 bin * 10,
                 bin * 10 + 10,
                 e.len(),
@@ -233,8 +320,8 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                 mean(3)
             );
             let (bar, bias) = match (*way, *bin) {
-                ("mask", 0) => (3.0, 1.0),
-                ("mask", _) => (1.5, 0.3),
+                ("mask" | "drawn", 0) => (3.0, 1.0),
+                ("mask" | "drawn", _) => (1.5, 0.3),
                 (_, 0) => (3.5, 1.2),
                 _ => (2.5, 0.8),
             };
@@ -251,9 +338,13 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
             // (where a pixel is 5–20 cm of it): a sunlit face's own shadow
             // put camera 4's 4–9 cm towards the camera before the snap
             // stopped following it (`EdgeSnap::sunlit`).
-            if *way == "snapped" && (1..5).contains(bin) && e.len() >= 20 && mean(2).abs() > 0.03 {
+            if matches!(*way, "snapped" | "drawn")
+                && (1..5).contains(bin)
+                && e.len() >= 20
+                && mean(2).abs() > 0.03
+            {
                 failures.push(format!(
-                    "cam{cam:02} v{vehicle} snapped {}–{} m: mean error along the deck {:+.3} m (within ±0.03)",
+                    "cam{cam:02} v{vehicle} {way} {}–{} m: mean error along the deck {:+.3} m (within ±0.03)",
                     bin * 10,
                     bin * 10 + 10,
                     mean(2)

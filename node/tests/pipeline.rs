@@ -10,7 +10,8 @@ mod common;
 
 use common::{chosen_cameras, percentile, tire_model, vehicle_model, DecodedStream};
 use deckwatch_node::detect::yolo::Rgb;
-use deckwatch_node::pipeline::{Frame, Pipeline, PipelineParams};
+use deckwatch_node::pipeline::{DrawnTire, Frame, Pipeline, PipelineParams};
+use deckwatch_node::tires::silhouette::Sampling;
 use deckwatch_proto::SyncState;
 use deckwatch_sim::record::pixel_truth;
 use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
@@ -177,6 +178,19 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
                 .ok()
                 .filter(|s| !s.is_empty())
                 .map(|s| s.parse().expect("DECKWATCH_PIPELINE_SUN_SIDE is N or S")),
+            // `[tires] rule_error`, off unless asked for (centre: the
+            // renderer samples pixel centres).
+            drawn_tire: match std::env::var("DECKWATCH_PIPELINE_RULE_ERROR").as_deref() {
+                Ok("area") => Some(DrawnTire::default()),
+                Ok("centre") => Some(DrawnTire {
+                    sampling: Sampling::Centre,
+                    ..DrawnTire::default()
+                }),
+                Ok("off") | Ok("") | Err(_) => None,
+                Ok(other) => {
+                    panic!("DECKWATCH_PIPELINE_RULE_ERROR is off, area or centre, not {other}")
+                }
+            },
             ..PipelineParams::default()
         },
     );

@@ -4,6 +4,9 @@
 //!   support point of the mask across the travel direction, sub-pixel).
 //! - [`hub`]: the bright hub at the middle of a tire's outer face, whose
 //!   centre places the contact point along the road.
+//! - [`silhouette`]: a tire drawn standing on the deck through the
+//!   camera's projection, and what the contact rule finds on it (its
+//!   error at grazing views).
 //! - [`side`]: which of a vehicle's tires face the camera (the far side's
 //!   are left out).
 //! - [`hidden`]: tires partly hidden behind another of the same vehicle
@@ -14,3 +17,4 @@ pub mod contact;
 pub mod hidden;
 pub mod hub;
 pub mod side;
+pub mod silhouette;
