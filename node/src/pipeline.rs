@@ -46,7 +46,7 @@ use crate::tires::contact::{contact_point_on, ContactPoint, EdgeSnap};
 use crate::tires::hidden::{contact_on_another, hidden_behind};
 use crate::tires::hub::{hub_centre, HubParams};
 use crate::tires::side::NearSide;
-use crate::tires::silhouette::{without_rule_error, Sampling, TireShape};
+use crate::tires::silhouette::{Drawing, Sampling, TireShape};
 use crate::track::appearance::{ColourHistogram, Embedder};
 use crate::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
 
@@ -794,7 +794,7 @@ pub struct DrawnTire {
 }
 
 /// `cp` less the contact rule's own error on a tire drawn standing where
-/// it maps ([`without_rule_error`]), the tire's outer face towards the
+/// it maps ([`Drawing::without_rule_error`]), the tire's outer face towards the
 /// camera's shoulder `side`.
 fn drawn_out(
     mapping: &DeckMapping,
@@ -807,16 +807,17 @@ fn drawn_out(
         Side::N => 1.0,
         Side::S => -1.0,
     };
-    let (u, v) = cp.opencv();
-    let (u, v) = without_rule_error(
-        (f64::from(u), f64::from(v)),
-        &|u, v| mapping.map(u, v, [[0.0; 2]; 2]).map(|p| (p.x, p.y)),
-        &|x, y, h| mapping.project_above(x, y, h),
+    let drawing = Drawing {
+        project: &|x, y, h| mapping.project_above(x, y, h),
         outward,
-        dt.shape,
-        road,
-        dt.sampling,
-    );
+        shape: dt.shape,
+        travel: road,
+        sampling: dt.sampling,
+    };
+    let (u, v) = cp.opencv();
+    let (u, v) = drawing.without_rule_error((f64::from(u), f64::from(v)), &|u, v| {
+        mapping.map(u, v, [[0.0; 2]; 2]).map(|p| (p.x, p.y))
+    });
     ContactPoint {
         u: (u + 0.5) as f32,
         v: (v + 0.5) as f32,

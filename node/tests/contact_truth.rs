@@ -20,7 +20,7 @@ use deckwatch_node::detect::yolo::Rgb;
 use deckwatch_node::detect::yolo::{Mask, Region};
 use deckwatch_node::tires::contact::{contact_point_on, ContactPoint, EdgeSnap};
 use deckwatch_node::tires::hub::{hub_centre, HubParams};
-use deckwatch_node::tires::silhouette::{drawn_contact, without_rule_error, Sampling, TireShape};
+use deckwatch_node::tires::silhouette::{Drawing, Sampling, TireShape};
 use deckwatch_proto::Side;
 use deckwatch_sim::math::v3;
 use deckwatch_sim::mesh::decode_id;
@@ -99,7 +99,7 @@ fn distance(mask: &Mask, u: f64, v: f64) -> f64 {
 /// and +0.2–0.7 px down from the id buffer's at 10–70 m, 4–13 cm towards
 /// the camera; on camera 6 (faces in shade) within 0.2 px.
 ///
-/// With the rule's own error drawn out ([`without_rule_error`], as `[tires]
+/// With the rule's own error drawn out ([`Drawing::without_rule_error`], as `[tires]
 /// rule_error = "centre"` does: the renderer samples pixel centres), the
 /// mask bars, and a mean error along the deck within ±3 cm at 10–50 m.
 /// And the drawing itself: the tire of its own shape drawn at its truth
@@ -142,7 +142,7 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
         let mut bins: BTreeMap<(&str, u32, u32), Vec<[f64; 4]>> = BTreeMap::new();
         // Per point: how far the rule's point on the tire drawn at its
         // truth lies from its point on the exact mask, px.
-        let mut drawing: Vec<f64> = Vec::new();
+        let mut drawn_at_truth: Vec<f64> = Vec::new();
         // As the pipeline sets it: the sun on the camera's shoulder lights
         // the tire faces it sees.
         let snap = EdgeSnap {
@@ -200,20 +200,20 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                 // the camera, where the point maps.
                 let project = |x: f64, y: f64, h: f64| rig.pixel(&pose, v3(x, y, h)).0;
                 let outward = if p.side == Side::N { 1.0 } else { -1.0 };
+                let drawing = Drawing {
+                    project: &project,
+                    outward,
+                    shape: TireShape::default(),
+                    travel: road,
+                    sampling: Sampling::Centre,
+                };
                 let drawn_out = |cp: ContactPoint| {
                     let (gu, gv) = cp.opencv();
-                    let (gu, gv) = without_rule_error(
-                        (f64::from(gu), f64::from(gv)),
-                        &|gu, gv| {
+                    let (gu, gv) =
+                        drawing.without_rule_error((f64::from(gu), f64::from(gv)), &|gu, gv| {
                             let (ex, ey) = to_deck(gu - u, gv - v);
                             Some((p.x + ex, p.y + ey))
-                        },
-                        &project,
-                        outward,
-                        TireShape::default(),
-                        road,
-                        Sampling::Centre,
-                    );
+                        });
                     ContactPoint {
                         u: gu as f32 + 0.5,
                         v: gv as f32 + 0.5,
@@ -229,20 +229,15 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                     width_m: axle.tire_width,
                 };
                 if let (Some(d), Some(cp)) = (
-                    drawn_contact(
-                        &project,
-                        p.x,
-                        p.y,
-                        outward,
-                        own,
-                        road,
-                        Sampling::Centre,
-                        (0.0, 0.0),
-                    ),
+                    Drawing {
+                        shape: own,
+                        ..drawing
+                    }
+                    .contact(p.x, p.y, (0.0, 0.0)),
                     contact_point_on(mask, road, None),
                 ) {
                     let (gu, gv) = cp.opencv();
-                    drawing.push((f64::from(gu) - d.0).hypot(f64::from(gv) - d.1));
+                    drawn_at_truth.push((f64::from(gu) - d.0).hypot(f64::from(gv) - d.1));
                 }
                 for (way, image) in [
                     ("mask", None),
@@ -287,14 +282,14 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
         if scored < 200 {
             failures.push(format!("cam{cam:02}: only {scored} points scored"));
         }
-        drawing.sort_by(f64::total_cmp);
-        let drawn_p50 = drawing
-            .get(drawing.len() / 2)
+        drawn_at_truth.sort_by(f64::total_cmp);
+        let drawn_p50 = drawn_at_truth
+            .get(drawn_at_truth.len() / 2)
             .copied()
             .unwrap_or(f64::INFINITY);
         eprintln!(
             "cam{cam:02}: the tire drawn at its truth against its exact mask, the rule's points {drawn_p50:.3} px apart (median of {})",
-            drawing.len()
+            drawn_at_truth.len()
         );
         if drawn_p50 > 0.05 {
             failures.push(format!(

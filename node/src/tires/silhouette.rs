@@ -9,7 +9,7 @@
 //! mask of it, exact or not, ends up the face's edge from the contact,
 //! and the point lands farther from the camera along the deck (`t09`
 //! camera 5, exact masks: +3 / +5 / +10 cm at 20–30 / 30–40 / 40–50 m).
-//! That error is the pixels', so it can be drawn: [`rule_offset`] draws
+//! That error is the pixels', so it can be drawn: [`Drawing::rule_offset`] draws
 //! the tire as a cylinder standing at a deck point, through the camera's
 //! projection, with its pixels sampled as the camera samples them
 //! ([`Sampling`]), and returns where the rule puts its contact against
@@ -19,11 +19,10 @@
 //! 10–50 m on `t07` and `t09`; on the tire model's masks the gain is
 //! smaller and not everywhere (`node/README.md`, "Drawing the tire").
 //!
-//! Layout: [`TireShape`] (radius, width); [`outline`] (the cylinder's
-//! image: the convex hull of its two rims' images); [`coverage_mask`]
-//! (a convex polygon drawn into a [`Mask`]); [`drawn_contact`] (the
-//! rule's point on a drawn tire); [`rule_offset`]; [`without_rule_error`]
-//! (a found point less it).
+//! Layout: [`TireShape`] (radius, width); [`Sampling`]; [`Drawing`] (a
+//! tire to draw: its outline, the convex hull of its two rims' images;
+//! the rule's point on it; the rule's error; a found point less it);
+//! [`coverage_mask`] (a convex polygon drawn into a [`Mask`]).
 
 use super::contact::contact_point;
 use crate::detect::yolo::{Mask, Region};
@@ -51,29 +50,102 @@ const RIM_POINTS: usize = 96;
 /// Sub-rows per pixel row of [`coverage_mask`].
 const SUB_ROWS: usize = 8;
 
-/// The image (OpenCV pixel convention) of a tire whose outer face touches
-/// the deck at `(x, y)`, rolling along X, its outer face towards `outward`
-/// (+1: +Y, −1: −Y): the convex hull of the images of its two rims, which
-/// is the image of the cylinder. `project` gives the pixel of the point
-/// `height` m above a deck point (`DeckMapping::project_above`); `None`
-/// when a rim point does not project.
-pub fn outline(
-    project: &dyn Fn(f64, f64, f64) -> Option<(f64, f64)>,
-    x: f64,
-    y: f64,
-    outward: f64,
-    shape: TireShape,
-) -> Option<Vec<(f64, f64)>> {
-    let r = shape.radius_m;
-    let inner = y - outward.signum() * shape.width_m;
-    let mut pts = Vec::with_capacity(2 * RIM_POINTS);
-    for face in [y, inner] {
-        for k in 0..RIM_POINTS {
-            let a = std::f64::consts::TAU * k as f64 / RIM_POINTS as f64;
-            pts.push(project(x + r * a.cos(), face, r + r * a.sin())?);
+/// A tire to draw, and how: the camera's projection (`project` gives the
+/// pixel, OpenCV convention, of the point `height` m above a deck point:
+/// `DeckMapping::project_above`), the side its outer face looks to
+/// (`outward`, +1: +Y, −1: −Y), its shape, the image direction its
+/// vehicle travels in at it (`travel`, for the contact rule) and how the
+/// camera samples pixels.
+#[derive(Clone, Copy)]
+pub struct Drawing<'a> {
+    pub project: &'a dyn Fn(f64, f64, f64) -> Option<(f64, f64)>,
+    pub outward: f64,
+    pub shape: TireShape,
+    pub travel: (f32, f32),
+    pub sampling: Sampling,
+}
+
+impl Drawing<'_> {
+    /// The image of the tire whose outer face touches the deck at `(x,
+    /// y)`, rolling along X: the convex hull of the images of its two
+    /// rims, which is the image of the cylinder; `None` when a rim point
+    /// does not project.
+    pub fn outline(&self, x: f64, y: f64) -> Option<Vec<(f64, f64)>> {
+        let r = self.shape.radius_m;
+        let inner = y - self.outward.signum() * self.shape.width_m;
+        let mut pts = Vec::with_capacity(2 * RIM_POINTS);
+        for face in [y, inner] {
+            for k in 0..RIM_POINTS {
+                let a = std::f64::consts::TAU * k as f64 / RIM_POINTS as f64;
+                pts.push((self.project)(x + r * a.cos(), face, r + r * a.sin())?);
+            }
         }
+        convex_hull(pts)
     }
-    convex_hull(pts)
+
+    /// The contact rule's point (OpenCV pixel convention) on the tire
+    /// drawn standing on `(x, y)` ([`Drawing::outline`]) and moved
+    /// `shift` px in the image; `None` where the tire cannot be drawn or
+    /// the rule has no answer.
+    pub fn contact(&self, x: f64, y: f64, shift: (f64, f64)) -> Option<(f64, f64)> {
+        let poly: Vec<(f64, f64)> = self
+            .outline(x, y)?
+            .into_iter()
+            .map(|p| (p.0 + shift.0, p.1 + shift.1))
+            .collect();
+        let cp = contact_point(&coverage_mask(&poly, self.sampling)?, self.travel)?;
+        let (u, v) = cp.opencv();
+        Some((f64::from(u), f64::from(v)))
+    }
+
+    /// Where the contact rule puts the contact of the tire drawn standing
+    /// on `(x, y)`, less where that point projects: the rule's own error
+    /// there (px, `(du, dv)`). The error of a sliver depends on where the
+    /// pixel grid cuts it, which a point found to a fraction of a pixel
+    /// does not tell: it is averaged over the tire drawn at `PHASES` ×
+    /// `PHASES` sub-pixel shifts. `None` where the tire cannot be drawn or
+    /// the rule has no answer at half the shifts.
+    pub fn rule_offset(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let (tu, tv) = (self.project)(x, y, 0.0)?;
+        let (mut sum, mut n) = ((0.0, 0.0), 0usize);
+        for i in 0..PHASES {
+            for j in 0..PHASES {
+                let d = (
+                    (i as f64 + 0.5) / PHASES as f64 - 0.5,
+                    (j as f64 + 0.5) / PHASES as f64 - 0.5,
+                );
+                let Some((u, v)) = self.contact(x, y, d) else {
+                    continue;
+                };
+                sum.0 += u - (tu + d.0);
+                sum.1 += v - (tv + d.1);
+                n += 1;
+            }
+        }
+        (2 * n >= PHASES * PHASES).then(|| (sum.0 / n as f64, sum.1 / n as f64))
+    }
+
+    /// The rule's point `(u, v)` (OpenCV pixel convention) less the
+    /// rule's own error ([`Drawing::rule_offset`]) where it maps: the tire
+    /// is drawn at `to_deck` of the point, then again at `to_deck` of the
+    /// point so moved. The point itself where the tire cannot be drawn.
+    pub fn without_rule_error(
+        &self,
+        (u, v): (f64, f64),
+        to_deck: &dyn Fn(f64, f64) -> Option<(f64, f64)>,
+    ) -> (f64, f64) {
+        let mut out = (u, v);
+        for _ in 0..ROUNDS {
+            let Some((x, y)) = to_deck(out.0, out.1) else {
+                break;
+            };
+            let Some((du, dv)) = self.rule_offset(x, y) else {
+                break;
+            };
+            out = (u - du, v - dv);
+        }
+        out
+    }
 }
 
 /// The convex hull of `pts`, counter-clockwise in a y-down image
@@ -184,100 +256,13 @@ pub fn coverage_mask(poly: &[(f64, f64)], sampling: Sampling) -> Option<Mask> {
     Some(Mask { region, prob })
 }
 
-/// The contact rule's point (OpenCV pixel convention) on the tire drawn
-/// standing on deck point `(x, y)` ([`outline`]) and moved `shift` px in
-/// the image, pixels sampled as `sampling` says, for a vehicle travelling
-/// along image direction `travel`; `None` where the tire cannot be drawn
-/// or the rule has no answer.
-#[allow(clippy::too_many_arguments)]
-pub fn drawn_contact(
-    project: &dyn Fn(f64, f64, f64) -> Option<(f64, f64)>,
-    x: f64,
-    y: f64,
-    outward: f64,
-    shape: TireShape,
-    travel: (f32, f32),
-    sampling: Sampling,
-    shift: (f64, f64),
-) -> Option<(f64, f64)> {
-    let poly: Vec<(f64, f64)> = outline(project, x, y, outward, shape)?
-        .into_iter()
-        .map(|p| (p.0 + shift.0, p.1 + shift.1))
-        .collect();
-    let cp = contact_point(&coverage_mask(&poly, sampling)?, travel)?;
-    let (u, v) = cp.opencv();
-    Some((f64::from(u), f64::from(v)))
-}
-
-/// Sub-pixel shifts per axis over which [`rule_offset`] averages.
+/// Sub-pixel shifts per axis over which [`Drawing::rule_offset`]
+/// averages.
 const PHASES: usize = 4;
 
-/// Where the contact rule puts the contact of a tire drawn standing on
-/// deck point `(x, y)` ([`drawn_contact`]), less where that point
-/// projects: the rule's own error there (px, `(du, dv)`). The error of a
-/// sliver depends on where the pixel grid cuts it, which a point found
-/// to a fraction of a pixel does not tell: it is averaged over the tire
-/// drawn at `PHASES` × `PHASES` sub-pixel shifts. `None` where the tire
-/// cannot be drawn or the rule has no answer at half the shifts.
-pub fn rule_offset(
-    project: &dyn Fn(f64, f64, f64) -> Option<(f64, f64)>,
-    x: f64,
-    y: f64,
-    outward: f64,
-    shape: TireShape,
-    travel: (f32, f32),
-    sampling: Sampling,
-) -> Option<(f64, f64)> {
-    let (tu, tv) = project(x, y, 0.0)?;
-    let (mut sum, mut n) = ((0.0, 0.0), 0usize);
-    for i in 0..PHASES {
-        for j in 0..PHASES {
-            let d = (
-                (i as f64 + 0.5) / PHASES as f64 - 0.5,
-                (j as f64 + 0.5) / PHASES as f64 - 0.5,
-            );
-            let Some((u, v)) = drawn_contact(project, x, y, outward, shape, travel, sampling, d)
-            else {
-                continue;
-            };
-            sum.0 += u - (tu + d.0);
-            sum.1 += v - (tv + d.1);
-            n += 1;
-        }
-    }
-    (2 * n >= PHASES * PHASES).then(|| (sum.0 / n as f64, sum.1 / n as f64))
-}
-
-/// Rounds of [`without_rule_error`]: each draws the tire where the last
-/// round's point maps.
+/// Rounds of [`Drawing::without_rule_error`]: each draws the tire where
+/// the last round's point maps.
 const ROUNDS: usize = 2;
-
-/// The rule's point `(u, v)` (OpenCV pixel convention) less the rule's
-/// own error ([`rule_offset`]) at where it maps: the tire is drawn at
-/// `to_deck` of the point, then again at `to_deck` of the point so
-/// moved. The point itself where the tire cannot be drawn.
-#[allow(clippy::too_many_arguments)]
-pub fn without_rule_error(
-    (u, v): (f64, f64),
-    to_deck: &dyn Fn(f64, f64) -> Option<(f64, f64)>,
-    project: &dyn Fn(f64, f64, f64) -> Option<(f64, f64)>,
-    outward: f64,
-    shape: TireShape,
-    travel: (f32, f32),
-    sampling: Sampling,
-) -> (f64, f64) {
-    let mut out = (u, v);
-    for _ in 0..ROUNDS {
-        let Some((x, y)) = to_deck(out.0, out.1) else {
-            break;
-        };
-        let Some((du, dv)) = rule_offset(project, x, y, outward, shape, travel, sampling) else {
-            break;
-        };
-        out = (u - du, v - dv);
-    }
-    out
-}
 
 #[cfg(test)]
 mod tests {
@@ -330,17 +315,14 @@ mod tests {
         let cam = camera(yaw);
         let a = cam(x - 0.5, y, 0.0).unwrap();
         let b = cam(x + 0.5, y, 0.0).unwrap();
-        let travel = ((b.0 - a.0) as f32, (b.1 - a.1) as f32);
-        rule_offset(
-            &cam,
-            x,
-            y,
+        let drawing = Drawing {
+            project: &cam,
             outward,
-            TireShape::default(),
-            travel,
-            Sampling::Area,
-        )
-        .unwrap()
+            shape: TireShape::default(),
+            travel: ((b.0 - a.0) as f32, (b.1 - a.1) as f32),
+            sampling: Sampling::Area,
+        };
+        drawing.rule_offset(x, y).unwrap()
     }
 
     #[test]
