@@ -16,6 +16,7 @@ use deckwatch_node::deck::pyramid::{rgb_to_gray, Gray};
 use deckwatch_node::detect::onnx::{Runtime, YoloModel};
 use deckwatch_node::detect::yolo::{DecodeParams, Region, Rgb, Task};
 use deckwatch_node::tires::contact::contact_point;
+use deckwatch_node::tires::silhouette::{Drawing, Sampling, TireShape};
 use deckwatch_node::track::appearance::{ColourHistogram, Embedder};
 use deckwatch_node::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
 use deckwatch_sim::record::render_frame;
@@ -191,6 +192,29 @@ fn bench(c: &mut Criterion) {
                 .filter_map(|p| {
                     let (u, v) = p.opencv();
                     mapping.map(f64::from(u), f64::from(v), [[1.0, 0.0], [0.0, 1.0]])
+                })
+                .count()
+        })
+    });
+    // `[tires] rule_error` (off by default): each point drawn out, camera 4
+    // on the N shoulder.
+    let project = |x: f64, y: f64, h: f64| mapping.project_above(x, y, h);
+    let drawing = Drawing {
+        project: &project,
+        outward: 1.0,
+        shape: TireShape::default(),
+        travel: (1.0, 0.2),
+        sampling: Sampling::Centre,
+    };
+    g.bench_function(format!("rule error drawn ({} points)", points.len()), |b| {
+        b.iter(|| {
+            points
+                .iter()
+                .map(|p| {
+                    let (u, v) = p.opencv();
+                    drawing.without_rule_error((f64::from(u), f64::from(v)), &|u, v| {
+                        mapping.map(u, v, [[0.0; 2]; 2]).map(|q| (q.x, q.y))
+                    })
                 })
                 .count()
         })

@@ -69,7 +69,7 @@ impl ContactPoint {
 
 /// The unit normal of image direction `travel` that points down the
 /// image; `None` for a travel direction that is (nearly) vertical.
-fn down_normal(travel: (f32, f32)) -> Option<(f32, f32)> {
+pub(crate) fn down_normal(travel: (f32, f32)) -> Option<(f32, f32)> {
     let (dx, dy) = travel;
     let len = (dx * dx + dy * dy).sqrt();
     if !len.is_finite() || len <= 0.0 || dx.abs() < 0.05 * len {

@@ -24,7 +24,7 @@
 //! the rule's point on it; the rule's error; a found point less it);
 //! [`coverage_mask`] (a convex polygon drawn into a [`Mask`]).
 
-use super::contact::contact_point;
+use super::contact::{contact_point, down_normal};
 use crate::detect::yolo::{Mask, Region};
 
 /// A tire as a cylinder (m).
@@ -93,7 +93,16 @@ impl Drawing<'_> {
             .into_iter()
             .map(|p| (p.0 + shift.0, p.1 + shift.1))
             .collect();
-        let cp = contact_point(&coverage_mask(&poly, self.sampling)?, self.travel)?;
+        // The rule looks only at the outline near its support line: draw
+        // that part (within `NEAR_SUPPORT_PX` of it along the normal).
+        let (nx, ny) = down_normal(self.travel)?;
+        let along = |p: &(f64, f64)| f64::from(nx) * p.0 + f64::from(ny) * p.1;
+        let top = poly.iter().map(along).fold(f64::MIN, f64::max) - NEAR_SUPPORT_PX;
+        let near = clip(&poly, |p| along(p) - top);
+        let cp = contact_point(
+            &coverage_mask_within(&poly, self.sampling, &near)?,
+            self.travel,
+        )?;
         let (u, v) = cp.opencv();
         Some((f64::from(u), f64::from(v)))
     }
@@ -201,14 +210,23 @@ pub enum Sampling {
 /// `sampling` says; `None` when the polygon reaches above or left of the
 /// image.
 pub fn coverage_mask(poly: &[(f64, f64)], sampling: Sampling) -> Option<Mask> {
+    coverage_mask_within(poly, sampling, poly)
+}
+
+/// [`coverage_mask`] drawn only over the bounding box of `within`.
+fn coverage_mask_within(
+    poly: &[(f64, f64)],
+    sampling: Sampling,
+    within: &[(f64, f64)],
+) -> Option<Mask> {
     // Edge coordinates: pixel i covers [i, i + 1).
     let pts: Vec<(f64, f64)> = poly.iter().map(|&(u, v)| (u + 0.5, v + 0.5)).collect();
     let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for &(u, v) in &pts {
-        x0 = x0.min(u);
-        y0 = y0.min(v);
-        x1 = x1.max(u);
-        y1 = y1.max(v);
+    for &(u, v) in within {
+        x0 = x0.min(u + 0.5);
+        y0 = y0.min(v + 0.5);
+        x1 = x1.max(u + 0.5);
+        y1 = y1.max(v + 0.5);
     }
     if !(x0 >= 1.0 && y0 >= 1.0 && x1 - x0 < 4096.0 && y1 - y0 < 4096.0) {
         return None;
@@ -254,6 +272,29 @@ pub fn coverage_mask(poly: &[(f64, f64)], sampling: Sampling) -> Option<Mask> {
         }
     }
     Some(Mask { region, prob })
+}
+
+/// How far from the support line along its normal the outline is drawn
+/// for the contact rule, pixels (the rule looks half a pixel in, and two
+/// for the outline's continuation).
+const NEAR_SUPPORT_PX: f64 = 4.0;
+
+/// The part of convex polygon `poly` where `f` is non-negative (`f`
+/// affine).
+fn clip(poly: &[(f64, f64)], f: impl Fn(&(f64, f64)) -> f64) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(poly.len() + 1);
+    for (i, a) in poly.iter().enumerate() {
+        let b = &poly[(i + 1) % poly.len()];
+        let (fa, fb) = (f(a), f(b));
+        if fa >= 0.0 {
+            out.push(*a);
+        }
+        if (fa >= 0.0) != (fb >= 0.0) {
+            let t = fa / (fa - fb);
+            out.push((a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1)));
+        }
+    }
+    out
 }
 
 /// Sub-pixel shifts per axis over which [`Drawing::rule_offset`]
