@@ -198,6 +198,7 @@ pub struct TiresSection {
 impl Default for TiresSection {
     fn default() -> Self {
         let d = PipelineParams::default();
+        let drawn = d.drawn_tire.unwrap_or_default();
         Self {
             crop_margin: d.crop_margin,
             contact_sigma_px: d.contact_sigma_px,
@@ -208,19 +209,9 @@ impl Default for TiresSection {
             edge_snap_min_step: d.edge_snap.unwrap_or_default().min_step,
             sun_side: d.sun_side,
             hub: d.hub.is_some(),
-            rule_error: match d.drawn_tire {
-                None => RuleError::Off,
-                Some(DrawnTire {
-                    sampling: Sampling::Area,
-                    ..
-                }) => RuleError::Area,
-                Some(DrawnTire {
-                    sampling: Sampling::Centre,
-                    ..
-                }) => RuleError::Centre,
-            },
-            tire_radius_m: d.drawn_tire.unwrap_or_default().shape.radius_m,
-            tire_width_m: d.drawn_tire.unwrap_or_default().shape.width_m,
+            rule_error: RuleError::of(d.drawn_tire.map(|t| t.sampling)),
+            tire_radius_m: drawn.shape.radius_m,
+            tire_width_m: drawn.shape.width_m,
             tire_gate: d.tire_gate,
             near_side_only: d.near_side_only,
             hidden_sigma_factor: d.hidden_sigma_factor,
@@ -237,6 +228,26 @@ pub enum RuleError {
     Off,
     Area,
     Centre,
+}
+
+impl RuleError {
+    /// How the tire is drawn; `None` when it is not.
+    pub fn sampling(self) -> Option<Sampling> {
+        match self {
+            Self::Off => None,
+            Self::Area => Some(Sampling::Area),
+            Self::Centre => Some(Sampling::Centre),
+        }
+    }
+
+    /// The setting that draws with `sampling` (`None`: off).
+    pub fn of(sampling: Option<Sampling>) -> Self {
+        match sampling {
+            None => Self::Off,
+            Some(Sampling::Area) => Self::Area,
+            Some(Sampling::Centre) => Self::Centre,
+        }
+    }
 }
 
 /// `[mapping]`: phase 1.
@@ -892,23 +903,13 @@ impl NodeConfig {
             }),
             sun_side: self.tires.sun_side,
             hub: self.tires.hub.then(HubParams::default),
-            drawn_tire: {
-                let shape = TireShape {
+            drawn_tire: self.tires.rule_error.sampling().map(|sampling| DrawnTire {
+                shape: TireShape {
                     radius_m: self.tires.tire_radius_m,
                     width_m: self.tires.tire_width_m,
-                };
-                match self.tires.rule_error {
-                    RuleError::Off => None,
-                    RuleError::Area => Some(DrawnTire {
-                        shape,
-                        sampling: Sampling::Area,
-                    }),
-                    RuleError::Centre => Some(DrawnTire {
-                        shape,
-                        sampling: Sampling::Centre,
-                    }),
-                }
-            },
+                },
+                sampling,
+            }),
             contact_sigma_px: self.tires.contact_sigma_px,
             contact_sigma_cells: self.tires.contact_sigma_cells,
             second_pass: (self.tires.second_pass_min_cell_px > 0.0).then(|| SecondPass {

@@ -88,9 +88,14 @@ impl Drawing<'_> {
     /// `shift` px in the image; `None` where the tire cannot be drawn or
     /// the rule has no answer.
     pub fn contact(&self, x: f64, y: f64, shift: (f64, f64)) -> Option<(f64, f64)> {
-        let poly: Vec<(f64, f64)> = self
-            .outline(x, y)?
-            .into_iter()
+        self.contact_on(&self.outline(x, y)?, shift)
+    }
+
+    /// The contact rule's point on the drawn outline `outline` moved
+    /// `shift` px in the image.
+    fn contact_on(&self, outline: &[(f64, f64)], shift: (f64, f64)) -> Option<(f64, f64)> {
+        let poly: Vec<(f64, f64)> = outline
+            .iter()
             .map(|p| (p.0 + shift.0, p.1 + shift.1))
             .collect();
         // The rule looks only at the outline near its support line: draw
@@ -116,6 +121,7 @@ impl Drawing<'_> {
     /// the rule has no answer at half the shifts.
     pub fn rule_offset(&self, x: f64, y: f64) -> Option<(f64, f64)> {
         let (tu, tv) = (self.project)(x, y, 0.0)?;
+        let outline = self.outline(x, y)?;
         let (mut sum, mut n) = ((0.0, 0.0), 0usize);
         for i in 0..PHASES {
             for j in 0..PHASES {
@@ -123,7 +129,7 @@ impl Drawing<'_> {
                     (i as f64 + 0.5) / PHASES as f64 - 0.5,
                     (j as f64 + 0.5) / PHASES as f64 - 0.5,
                 );
-                let Some((u, v)) = self.contact(x, y, d) else {
+                let Some((u, v)) = self.contact_on(&outline, d) else {
                     continue;
                 };
                 sum.0 += u - (tu + d.0);
@@ -172,24 +178,23 @@ fn convex_hull(mut pts: Vec<(f64, f64)>) -> Option<Vec<(f64, f64)>> {
     let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
         (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
     };
+    // The lower chain left to right, then the upper one back, which never
+    // pops into the lower one.
     let mut hull: Vec<(f64, f64)> = Vec::with_capacity(pts.len() + 1);
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &(f64, f64)>> = if pass == 0 {
-            Box::new(pts.iter())
-        } else {
-            Box::new(pts.iter().rev())
-        };
-        for &p in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(p);
+    let push = |hull: &mut Vec<(f64, f64)>, p, floor: usize| {
+        while hull.len() >= floor && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+            hull.pop();
         }
-        hull.pop();
+        hull.push(p);
+    };
+    for &p in &pts {
+        push(&mut hull, p, 2);
     }
+    let floor = hull.len() + 1;
+    for &p in pts.iter().rev().skip(1) {
+        push(&mut hull, p, floor);
+    }
+    hull.pop();
     (hull.len() >= 3).then_some(hull)
 }
 
