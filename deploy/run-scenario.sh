@@ -14,11 +14,12 @@
 # library), DECKWATCH_PORT (Zenoh port on 127.0.0.1, default 17447),
 # DECKWATCH_SUN_SIDE (N or S: the nodes' [tires] sun_side; unset: off);
 # DECKWATCH_NODE_TIRES (more lines for the nodes' [tires] section, e.g.
-# 'rule_error = "centre"').
+# 'rule_error = "centre"'); DECKWATCH_VEHICLE_MODEL, DECKWATCH_TIRE_MODEL
+# (candidate ONNX models instead of the committed ones under models/).
 set -euo pipefail
 
 if [ $# -lt 3 ]; then
-  sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//' >&2
+  sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//' >&2
   exit 2
 fi
 SCENARIO="$1"
@@ -27,6 +28,8 @@ OUT="$3"
 COVERED="${4:-}"
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 ORT="${DECKWATCH_ORT_LIB:-$ROOT/.deps/onnxruntime/libonnxruntime.so.1.31.1}"
+VEHICLE_MODEL="${DECKWATCH_VEHICLE_MODEL:-$ROOT/models/vehicle-det.onnx}"
+TIRE_MODEL="${DECKWATCH_TIRE_MODEL:-$ROOT/models/tire-seg.onnx}"
 PORT="${DECKWATCH_PORT:-17447}"
 BIN="$ROOT/target/release"
 step() { printf '\n== %s\n' "$*" >&2; }
@@ -75,8 +78,8 @@ for cam in "${CAMS[@]}"; do
 bridge = "$BRIDGE"
 camera = "$cam"
 [models]
-vehicle = "$ROOT/models/vehicle-det.onnx"
-tire = "$ROOT/models/tire-seg.onnx"
+vehicle = "$VEHICLE_MODEL"
+tire = "$TIRE_MODEL"
 onnxruntime = "$ORT"
 [zenoh]
 mode = "peer"

@@ -109,15 +109,12 @@ pub fn vehicle_model() -> YoloModel {
     YoloModel::load(runtime(), &path, Task::Detect, 1).unwrap()
 }
 
-/// The committed tire segmenter.
+/// The committed tire segmenter, or the one `$DECKWATCH_TEST_TIRE_MODEL`
+/// names.
 pub fn tire_model() -> YoloModel {
-    YoloModel::load(
-        runtime(),
-        &repo().join("models/tire-seg.onnx"),
-        Task::Segment,
-        1,
-    )
-    .unwrap()
+    let path = std::env::var_os("DECKWATCH_TEST_TIRE_MODEL")
+        .map_or_else(|| repo().join("models/tire-seg.onnx"), PathBuf::from);
+    YoloModel::load(runtime(), &path, Task::Segment, 1).unwrap()
 }
 
 /// The `q` quantile (nearest rank) of `v`; 0 for none.
