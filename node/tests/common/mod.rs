@@ -101,20 +101,27 @@ pub fn runtime() -> &'static Runtime {
     })
 }
 
-/// The committed vehicle detector, or the one `$DECKWATCH_TEST_VEHICLE_MODEL`
-/// names (to compare a candidate with it on the same checks).
-pub fn vehicle_model() -> YoloModel {
-    let path = std::env::var_os("DECKWATCH_TEST_VEHICLE_MODEL")
-        .map_or_else(|| repo().join("models/vehicle-det.onnx"), PathBuf::from);
-    YoloModel::load(runtime(), &path, Task::Detect, 1).unwrap()
+/// The committed model `models/<file>`, or the candidate the environment
+/// variable `env` names (to compare it with the committed one on the same
+/// checks).
+fn model(env: &str, file: &str, task: Task) -> YoloModel {
+    let path =
+        std::env::var_os(env).map_or_else(|| repo().join("models").join(file), PathBuf::from);
+    YoloModel::load(runtime(), &path, task, 1).unwrap()
 }
 
-/// The committed tire segmenter, or the one `$DECKWATCH_TEST_TIRE_MODEL`
-/// names.
+/// The committed vehicle detector, or `$DECKWATCH_TEST_VEHICLE_MODEL`.
+pub fn vehicle_model() -> YoloModel {
+    model(
+        "DECKWATCH_TEST_VEHICLE_MODEL",
+        "vehicle-det.onnx",
+        Task::Detect,
+    )
+}
+
+/// The committed tire segmenter, or `$DECKWATCH_TEST_TIRE_MODEL`.
 pub fn tire_model() -> YoloModel {
-    let path = std::env::var_os("DECKWATCH_TEST_TIRE_MODEL")
-        .map_or_else(|| repo().join("models/tire-seg.onnx"), PathBuf::from);
-    YoloModel::load(runtime(), &path, Task::Segment, 1).unwrap()
+    model("DECKWATCH_TEST_TIRE_MODEL", "tire-seg.onnx", Task::Segment)
 }
 
 /// The `q` quantile (nearest rank) of `v`; 0 for none.
