@@ -219,7 +219,17 @@ fn pps_locks_below_a_microsecond_then_holds_over_and_recovers() {
     }
     tx.send(()).unwrap();
     let seen = wait_for(&model, SyncState::Locked, Duration::from_secs(20));
-    assert_eq!(seen, vec![SyncState::Holdover, SyncState::Locked]);
+    // Straight back from holdover to locked, through no other state. The
+    // client is already waiting in the listener's backlog, so the first PPS
+    // can relock it before the first poll on a loaded machine: then only
+    // Locked is seen.
+    assert!(
+        matches!(
+            seen.as_slice(),
+            [SyncState::Holdover, SyncState::Locked] | [SyncState::Locked]
+        ),
+        "{seen:?}"
+    );
     std::thread::sleep(Duration::from_millis(800));
     {
         let m = model.lock().unwrap();
