@@ -12,14 +12,12 @@
 # Needs the release binaries (`cargo build --release`); deploy/demo.sh and
 # deploy/eval.sh build them first. Env: DECKWATCH_ORT_LIB (ONNX Runtime
 # library), DECKWATCH_PORT (Zenoh port on 127.0.0.1, default 17447),
-# DECKWATCH_SUN_SIDE (N or S: the nodes' [tires] sun_side; unset: off);
-# DECKWATCH_NODE_TIRES (more lines for the nodes' [tires] section, e.g.
-# 'rule_error = "centre"'); DECKWATCH_VEHICLE_MODEL, DECKWATCH_TIRE_MODEL
-# (candidate ONNX models instead of the committed ones under models/).
+# DECKWATCH_VEHICLE_MODEL, DECKWATCH_TIRE_MODEL (candidate ONNX models
+# instead of the committed ones under models/).
 set -euo pipefail
 
 if [ $# -lt 3 ]; then
-  sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//' >&2
+  sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//' >&2
   exit 2
 fi
 SCENARIO="$1"
@@ -48,17 +46,6 @@ mkdir -p "$OUT"
 
 mapfile -t CAMS < <(cd "$OUT/render" && ls -d cam[0-9][0-9] | sort)
 BRIDGE="$(sed -n 's/^bridge = "\(.*\)"/\1/p' "$OUT/render/${CAMS[0]}/camera.toml")"
-# `[tires] sun_side` only when asked for (DECKWATCH_SUN_SIDE; the render's
-# own is in its scenario.toml): see node/README.md, "The sunlit face".
-TIRES="[tires]"
-if [ -n "${DECKWATCH_SUN_SIDE:-}" ]; then
-  TIRES="$TIRES
-sun_side = \"$DECKWATCH_SUN_SIDE\""
-fi
-if [ -n "${DECKWATCH_NODE_TIRES:-}" ]; then
-  TIRES="$TIRES
-$DECKWATCH_NODE_TIRES"
-fi
 LIST="$(printf '"%s", ' "${CAMS[@]}")"
 cat > "$OUT/aggregator.toml" <<TOML
 [aggregator]
@@ -87,7 +74,6 @@ connect = ["tcp/127.0.0.1:$PORT"]
 [log]
 format = "pretty"
 summary_every_s = 5
-$TIRES
 TOML
   "$BIN/deckwatch-node" check-config "$OUT/node-$cam.toml" > /dev/null
 done

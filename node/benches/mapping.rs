@@ -7,7 +7,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 
 use deckwatch_node::deck::mapping::{DeckMapper, MapperParams};
-use deckwatch_node::deck::pyramid::{rgb_to_gray, Gray};
+use deckwatch_node::image::{rgb_to_gray, Gray};
 use deckwatch_sim::record::render_frame;
 use deckwatch_sim::render::{Look, Renderer};
 use deckwatch_sim::scenario::Scenario;

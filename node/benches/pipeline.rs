@@ -12,11 +12,10 @@ use std::path::{Path, PathBuf};
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 use deckwatch_node::deck::mapping::{DeckMapper, MapperParams};
-use deckwatch_node::deck::pyramid::{rgb_to_gray, Gray};
 use deckwatch_node::detect::onnx::{Runtime, YoloModel};
-use deckwatch_node::detect::yolo::{DecodeParams, Region, Rgb, Task};
+use deckwatch_node::detect::yolo::{DecodeParams, Task};
+use deckwatch_node::image::{rgb_to_gray, Gray, Region, Rgb};
 use deckwatch_node::tires::contact::contact_point;
-use deckwatch_node::tires::silhouette::{Drawing, Sampling, TireShape};
 use deckwatch_node::track::appearance::{ColourHistogram, Embedder};
 use deckwatch_node::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
 use deckwatch_sim::record::render_frame;
@@ -143,33 +142,30 @@ fn bench(c: &mut Criterion) {
     g.bench_function(format!("tire model ({} crops)", regions.len()), |b| {
         b.iter(|| {
             for &reg in &regions {
-                tires.run(&img, reg).expect("tire model");
+                tires.run(&img, reg, &params).expect("tire model");
             }
         })
     });
     let runs: Vec<_> = regions
         .iter()
-        .map(|&reg| {
-            let (raw, lb) = tires.run(&img, reg).expect("tire model");
-            let dets = tires.decode(&raw, &lb, &params).expect("decode");
-            (raw, lb, dets)
-        })
+        .map(|&reg| tires.run(&img, reg, &params).expect("tire model"))
         .collect();
-    let n_tires: usize = runs.iter().map(|r| r.2.len()).sum();
+    let n_tires: usize = runs.iter().map(|r| r.detections.len()).sum();
     g.bench_function(format!("masks ({n_tires} tires)"), |b| {
         b.iter(|| {
-            for (raw, lb, dets) in &runs {
-                for d in dets {
-                    let _ = tires.mask(d, raw, lb, (1280, 720)).expect("mask");
+            for run in &runs {
+                for d in &run.detections {
+                    let _ = tires.mask(run, d, (1280, 720)).expect("mask");
                 }
             }
         })
     });
     let masks: Vec<_> = runs
         .iter()
-        .flat_map(|(raw, lb, dets)| {
-            dets.iter()
-                .filter_map(|d| tires.mask(d, raw, lb, (1280, 720)).expect("mask"))
+        .flat_map(|run| {
+            run.detections
+                .iter()
+                .filter_map(|d| tires.mask(run, d, (1280, 720)).expect("mask"))
                 .collect::<Vec<_>>()
         })
         .collect();
@@ -192,29 +188,6 @@ fn bench(c: &mut Criterion) {
                 .filter_map(|p| {
                     let (u, v) = p.opencv();
                     mapping.map(f64::from(u), f64::from(v), [[1.0, 0.0], [0.0, 1.0]])
-                })
-                .count()
-        })
-    });
-    // `[tires] rule_error` (off by default): each point drawn out, camera 4
-    // on the N shoulder.
-    let project = |x: f64, y: f64, h: f64| mapping.project_above(x, y, h);
-    let drawing = Drawing {
-        project: &project,
-        outward: 1.0,
-        shape: TireShape::default(),
-        travel: (1.0, 0.2),
-        sampling: Sampling::Centre,
-    };
-    g.bench_function(format!("rule error drawn ({} points)", points.len()), |b| {
-        b.iter(|| {
-            points
-                .iter()
-                .map(|p| {
-                    let (u, v) = p.opencv();
-                    drawing.without_rule_error((f64::from(u), f64::from(v)), &|u, v| {
-                        mapping.map(u, v, [[0.0; 2]; 2]).map(|q| (q.x, q.y))
-                    })
                 })
                 .count()
         })

@@ -141,13 +141,13 @@ fn main() {
         let (v, t) = load_models(&cfg).unwrap();
         let mut params = cfg.pipeline_params(&v.layout().classes).unwrap();
         if !gate {
-            params.motion = None;
+            params.motion.enabled = false;
         }
         let mut p = Pipeline::new(camera.clone(), v, t, params);
         let (mut with_vehicle, mut empty) = (Vec::new(), Vec::new());
         for (k, f) in frames.iter().enumerate() {
             let t0 = Instant::now();
-            let m = p.process(&f.with_stamp(f.gps.unwrap())).unwrap();
+            let m = p.process(f).unwrap();
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             if gate {
                 busy.push(!m.static_deck);

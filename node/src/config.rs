@@ -21,16 +21,15 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use deckwatch_proto::{CameraConfig, Side};
+use deckwatch_proto::CameraConfig;
 use serde::{Deserialize, Serialize};
 
+use crate::clock::{ClockSection, ClockSourceKind};
 use crate::deck::mapping::MapperParams;
 use crate::detect::yolo::DecodeParams;
 use crate::motion::MotionParams;
-use crate::pipeline::{DrawnTire, PipelineParams, SecondPass};
-use crate::tires::contact::EdgeSnap;
-use crate::tires::hub::HubParams;
-use crate::tires::silhouette::{Sampling, TireShape};
+use crate::pipeline::PipelineParams;
+use crate::tires::stage::TireParams;
 use crate::track::deepsort::DeepSortParams;
 
 pub use deckwatch_proto::config::ConfigError;
@@ -137,164 +136,6 @@ impl Default for TrackSection {
     }
 }
 
-/// `[tires]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TiresSection {
-    /// Vehicle crops grow by this share of the box on each side.
-    pub crop_margin: f32,
-    /// 1σ uncertainty of a contact pixel, each axis, beside the mask's.
-    pub contact_sigma_px: f64,
-    /// 1σ uncertainty of a contact pixel from the mask's coarseness, in
-    /// mask prototype cells; adds in quadrature.
-    pub contact_sigma_cells: f64,
-    /// Run the tire model again on a crop around each tire whose mask
-    /// cell spans more than this many image pixels (0: never), for a
-    /// finer mask ([`crate::pipeline::SecondPass`]).
-    pub second_pass_min_cell_px: f64,
-    /// That crop grows the tire's box by this share of its size per side.
-    pub second_pass_margin: f32,
-    /// Snap each mask's bottom outline to the image's tire–road edge
-    /// within this share of the tire's height (0: never;
-    /// [`crate::tires::contact::EdgeSnap`]).
-    pub edge_snap_reach: f32,
-    /// The rise in brightness (grey levels from one row to the next) that
-    /// counts as that edge.
-    pub edge_snap_min_step: f32,
-    /// The deck side the sun shines from, `"N"` (+Y) or `"S"`; leave it
-    /// out when overcast or not known. A camera on that shoulder sees the
-    /// tires' sunlit faces, whose own shadow beside the contact the edge
-    /// snap then does not follow
-    /// ([`crate::tires::contact::SHADOW_REACH`]).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub sun_side: Option<Side>,
-    /// Place each contact point along the road under the tire's hub
-    /// ([`crate::tires::hub`]); off by default.
-    pub hub: bool,
-    /// Take the contact rule's own error out of each point, drawing the
-    /// tire standing where the point maps ([`crate::tires::silhouette`]):
-    /// `"area"` for a camera, whose pixels integrate over their area;
-    /// `"centre"` for renders sampled at pixel centres (the simulator's);
-    /// `"off"` keeps the rule's point.
-    pub rule_error: RuleError,
-    /// The tire drawn for `rule_error`: radius and width, metres.
-    pub tire_radius_m: f64,
-    pub tire_width_m: f64,
-    /// A tire matches its previous track within this share of its width.
-    pub tire_gate: f32,
-    /// Publish only the tires on the side facing the camera
-    /// ([`crate::tires::side`]); the far side's are biased.
-    pub near_side_only: bool,
-    /// The contact σ of tires partly hidden behind another tire of their
-    /// vehicle, as a multiple of the others' ([`crate::tires::hidden`]):
-    /// their masks are cut, their points biased along the road.
-    pub hidden_sigma_factor: f64,
-    /// A contact point with another tire's mask this far below it in its
-    /// column, pixels, is hidden by that tire and left out
-    /// ([`crate::tires::hidden::contact_on_another`]); 0 keeps them all.
-    pub occlusion_probe_px: f32,
-}
-
-impl Default for TiresSection {
-    fn default() -> Self {
-        let d = PipelineParams::default();
-        let drawn = d.drawn_tire.unwrap_or_default();
-        Self {
-            crop_margin: d.crop_margin,
-            contact_sigma_px: d.contact_sigma_px,
-            contact_sigma_cells: d.contact_sigma_cells,
-            second_pass_min_cell_px: d.second_pass.map_or(0.0, |p| p.min_cell_px),
-            second_pass_margin: d.second_pass.unwrap_or_default().margin,
-            edge_snap_reach: d.edge_snap.map_or(0.0, |e| e.reach),
-            edge_snap_min_step: d.edge_snap.unwrap_or_default().min_step,
-            sun_side: d.sun_side,
-            hub: d.hub.is_some(),
-            rule_error: RuleError::of(d.drawn_tire.map(|t| t.sampling)),
-            tire_radius_m: drawn.shape.radius_m,
-            tire_width_m: drawn.shape.width_m,
-            tire_gate: d.tire_gate,
-            near_side_only: d.near_side_only,
-            hidden_sigma_factor: d.hidden_sigma_factor,
-            occlusion_probe_px: d.occlusion_probe_px,
-        }
-    }
-}
-
-/// `[tires] rule_error`: how the tire is drawn to take the contact
-/// rule's own error out, if at all.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum RuleError {
-    Off,
-    Area,
-    Centre,
-}
-
-impl RuleError {
-    /// How the tire is drawn; `None` when it is not.
-    pub fn sampling(self) -> Option<Sampling> {
-        match self {
-            Self::Off => None,
-            Self::Area => Some(Sampling::Area),
-            Self::Centre => Some(Sampling::Centre),
-        }
-    }
-
-    /// The setting that draws with `sampling` (`None`: off).
-    pub fn of(sampling: Option<Sampling>) -> Self {
-        match sampling {
-            None => Self::Off,
-            Some(Sampling::Area) => Self::Area,
-            Some(Sampling::Centre) => Self::Centre,
-        }
-    }
-}
-
-/// `[mapping]`: phase 1.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct MappingSection {
-    /// Track at most this many landmarks, well spread over the image
-    /// (0: all of the camera config's). Fewer cost less per frame; the
-    /// mapping's covariance reflects what is left.
-    pub max_landmarks: usize,
-}
-
-impl Default for MappingSection {
-    fn default() -> Self {
-        Self {
-            max_landmarks: MapperParams::default().max_landmarks,
-        }
-    }
-}
-
-/// `[motion]`: inference is skipped on frames where nothing moves on the
-/// deck (after the frame-to-frame sway is compensated through the deck
-/// mapping) and no vehicle is tracked.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct MotionSection {
-    pub enabled: bool,
-    /// A deck sample "moves" when its grey level changes by more than this.
-    pub threshold: u8,
-    /// The deck moves when at least this share of its samples do.
-    pub min_changed: f32,
-    /// Run the detector at least every this many frames regardless.
-    pub check_every: u32,
-}
-
-impl Default for MotionSection {
-    fn default() -> Self {
-        let m = MotionParams::default();
-        Self {
-            enabled: true,
-            threshold: m.threshold,
-            min_changed: m.min_changed,
-            check_every: PipelineParams::default().check_every,
-        }
-    }
-}
-
 /// `[capture]`: the live camera.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
@@ -319,53 +160,6 @@ impl Default for CaptureSection {
     fn default() -> Self {
         Self::V4l2 {
             device: default_device(),
-        }
-    }
-}
-
-/// `[clock]`: where GPS time comes from, and the clock model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ClockSection {
-    /// `gpsd` (PPS/TOFF and TPV) or `system` (trust the host clock, e.g.
-    /// chrony disciplined by a GPS time server; stamped `coarse`).
-    pub source: ClockSourceKind,
-    /// gpsd's address.
-    pub gpsd: String,
-    /// PPS/TOFF samples agreeing with the fit before the clock is `locked`.
-    pub lock_after: usize,
-    /// Samples kept for the offset-and-drift fit.
-    pub window: usize,
-    /// Without PPS/TOFF for this long, a locked clock is in `holdover`.
-    pub holdover_after_s: f64,
-    /// Holdover ends (back to coarse or unsynced) after this long.
-    pub max_holdover_s: f64,
-    /// A sample further than this from the fit is an outlier (µs).
-    pub outlier_us: f64,
-    /// Reconnect back-off to gpsd: first and longest wait (s).
-    pub reconnect_min_s: f64,
-    pub reconnect_max_s: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ClockSourceKind {
-    Gpsd,
-    System,
-}
-
-impl Default for ClockSection {
-    fn default() -> Self {
-        Self {
-            source: ClockSourceKind::Gpsd,
-            gpsd: "127.0.0.1:2947".into(),
-            lock_after: 5,
-            window: 64,
-            holdover_after_s: 3.0,
-            max_holdover_s: 3600.0,
-            outlier_us: 50.0,
-            reconnect_min_s: 0.5,
-            reconnect_max_s: 30.0,
         }
     }
 }
@@ -494,15 +288,15 @@ pub struct NodeConfig {
     pub node: NodeSection,
     pub models: ModelsSection,
     #[serde(default)]
-    pub mapping: MappingSection,
+    pub mapping: MapperParams,
     #[serde(default)]
     pub detect: DetectSection,
     #[serde(default)]
     pub track: TrackSection,
     #[serde(default)]
-    pub tires: TiresSection,
+    pub tires: TireParams,
     #[serde(default)]
-    pub motion: MotionSection,
+    pub motion: MotionParams,
     #[serde(default)]
     pub capture: CaptureSection,
     #[serde(default)]
@@ -695,28 +489,11 @@ impl NodeConfig {
                 ),
             );
         }
-        if !(ti.hidden_sigma_factor.is_finite() && ti.hidden_sigma_factor >= 1.0) {
-            return bad(
-                "tires.hidden_sigma_factor",
-                format!("{} is not a factor of at least 1", ti.hidden_sigma_factor),
-            );
-        }
         if !(ti.occlusion_probe_px.is_finite() && ti.occlusion_probe_px >= 0.0) {
             return bad(
                 "tires.occlusion_probe_px",
                 format!("{} is not a distance of 0 or more", ti.occlusion_probe_px),
             );
-        }
-        for (key, v) in [
-            ("tires.tire_radius_m", ti.tire_radius_m),
-            ("tires.tire_width_m", ti.tire_width_m),
-        ] {
-            if !(v.is_finite() && (0.05..=2.0).contains(&v)) {
-                return bad(
-                    key,
-                    format!("{v} is not a tire's size in metres (0.05 to 2)"),
-                );
-            }
         }
         if !(ti.tire_gate.is_finite() && ti.tire_gate > 0.0) {
             return bad(
@@ -867,19 +644,12 @@ impl NodeConfig {
         }
         let t = &self.track;
         Ok(PipelineParams {
-            mapper: MapperParams {
-                max_landmarks: self.mapping.max_landmarks,
-                ..MapperParams::default()
-            },
+            mapper: self.mapping,
+            motion: self.motion,
             vehicles: DecodeParams {
                 confidence: d.vehicle_confidence,
                 iou: d.vehicle_iou,
                 classes,
-                ..DecodeParams::default()
-            },
-            tires: DecodeParams {
-                confidence: d.tire_confidence,
-                iou: d.tire_iou,
                 ..DecodeParams::default()
             },
             deepsort: DeepSortParams {
@@ -895,37 +665,12 @@ impl NodeConfig {
                 duplicate_iou: t.duplicate_iou,
                 drop_parts: t.drop_parts,
             },
-            crop_margin: self.tires.crop_margin,
-            edge_snap: (self.tires.edge_snap_reach > 0.0).then(|| EdgeSnap {
-                reach: self.tires.edge_snap_reach,
-                min_step: self.tires.edge_snap_min_step,
-                ..EdgeSnap::default()
-            }),
-            sun_side: self.tires.sun_side,
-            hub: self.tires.hub.then(HubParams::default),
-            drawn_tire: self.tires.rule_error.sampling().map(|sampling| DrawnTire {
-                shape: TireShape {
-                    radius_m: self.tires.tire_radius_m,
-                    width_m: self.tires.tire_width_m,
-                },
-                sampling,
-            }),
-            contact_sigma_px: self.tires.contact_sigma_px,
-            contact_sigma_cells: self.tires.contact_sigma_cells,
-            second_pass: (self.tires.second_pass_min_cell_px > 0.0).then(|| SecondPass {
-                min_cell_px: self.tires.second_pass_min_cell_px,
-                margin: self.tires.second_pass_margin,
-                ..SecondPass::default()
-            }),
-            tire_gate: self.tires.tire_gate,
-            near_side_only: self.tires.near_side_only,
-            hidden_sigma_factor: self.tires.hidden_sigma_factor,
-            occlusion_probe_px: self.tires.occlusion_probe_px,
-            motion: self.motion.enabled.then_some(MotionParams {
-                threshold: self.motion.threshold,
-                min_changed: self.motion.min_changed,
-            }),
-            check_every: self.motion.check_every,
+            tire_decode: DecodeParams {
+                confidence: d.tire_confidence,
+                iou: d.tire_iou,
+                ..DecodeParams::default()
+            },
+            tires: self.tires.clone(),
         })
     }
 }
@@ -962,7 +707,10 @@ onnxruntime = "libort.so"
         assert_eq!(c.detect.vehicle_confidence, 0.5);
         assert_eq!(c.queue.capacity, 2);
         let params = c.pipeline_params(&[]).expect("params");
-        assert_eq!(params.second_pass, Some(SecondPass::default()));
+        assert_eq!(
+            params.tires.second_pass(),
+            Some(crate::tires::stage::SecondPass::default())
+        );
         // The printed configuration reads back the same.
         let again = NodeConfig::from_toml(&c.to_toml(), &p).expect("round trip");
         assert_eq!(again, c);
@@ -989,10 +737,6 @@ onnxruntime = "libort.so"
                 "[tires]\nsecond_pass_min_cell_px = -1\n",
                 "tires.second_pass_min_cell_px",
             ),
-            (
-                "[tires]\nhidden_sigma_factor = 0.5\n",
-                "tires.hidden_sigma_factor",
-            ),
             ("[track]\niou_max_age = 11\n", "track.iou_max_age"),
             ("[track]\nunion_iou = 1.5\n", "track.union_iou"),
             ("[track]\npiece_iou = -0.1\n", "track.piece_iou"),
@@ -1000,8 +744,6 @@ onnxruntime = "libort.so"
                 "[tires]\nocclusion_probe_px = -1\n",
                 "tires.occlusion_probe_px",
             ),
-            ("[tires]\ntire_radius_m = 0\n", "tires.tire_radius_m"),
-            ("[tires]\ntire_width_m = 5\n", "tires.tire_width_m"),
         ];
         for (extra, key) in cases {
             let e = NodeConfig::from_toml(&format!("{MIN}{extra}"), &p).expect_err(extra);
@@ -1017,29 +759,20 @@ onnxruntime = "libort.so"
     }
 
     #[test]
-    fn the_rule_error_is_drawn_only_when_asked_for() {
+    fn keys_of_removed_options_are_refused_by_name() {
         let d = dir_with_files();
         let p = d.path().join("node.toml");
-        let params = |extra: &str| {
-            NodeConfig::from_toml(&format!("{MIN}{extra}"), &p)
-                .expect("valid")
-                .pipeline_params(&[])
-                .expect("params")
-                .drawn_tire
-        };
-        assert_eq!(params(""), None);
-        let drawn =
-            params("[tires]\nrule_error = \"centre\"\ntire_radius_m = 0.45\n").expect("drawn");
-        assert_eq!(drawn.sampling, Sampling::Centre);
-        assert_eq!(drawn.shape.radius_m, 0.45);
-        assert_eq!(drawn.shape.width_m, TireShape::default().width_m);
-        assert_eq!(
-            params("[tires]\nrule_error = \"area\"\n").map(|t| t.sampling),
-            Some(Sampling::Area)
-        );
-        assert!(
-            NodeConfig::from_toml(&format!("{MIN}[tires]\nrule_error = \"on\"\n"), &p).is_err()
-        );
+        for key in [
+            "sun_side = \"N\"",
+            "hub = false",
+            "rule_error = \"off\"",
+            "tire_radius_m = 0.5",
+            "hidden_sigma_factor = 1.0",
+        ] {
+            let e = NodeConfig::from_toml(&format!("{MIN}[tires]\n{key}\n"), &p).expect_err(key);
+            let name = key.split(' ').next().unwrap_or(key);
+            assert!(e.to_string().contains(name), "{e}");
+        }
     }
 
     #[test]

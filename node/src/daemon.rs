@@ -26,12 +26,13 @@ use deckwatch_proto::{CameraConfig, IndexRecord, StreamManifest, SyncState};
 
 use crate::capture::queue::{FrameQueue, Policy};
 use crate::capture::replay::Replay;
-use crate::capture::{Capture, CapturedFrame};
+use crate::capture::Capture;
 use crate::clock::gpsd::now_ns;
 use crate::clock::Clock;
 use crate::config::{CaptureSection, NodeConfig};
 use crate::detect::onnx::{Runtime, YoloModel};
 use crate::detect::yolo::Task;
+use crate::frame::Frame;
 use crate::pipeline::{DeckStage, Mapped, Perception, Pipeline};
 use crate::publish::{Hold, Outbox};
 use deckwatch_proto::transport::zenoh_config;
@@ -327,21 +328,14 @@ pub async fn run(
     Ok(report)
 }
 
-/// A frame on its way from capture to processing: the picture, its GPS
-/// stamp, its phase-1 result.
-type Item = (CapturedFrame, (i64, SyncState, u64), Mapped);
+/// A frame on its way from capture to processing, GPS-stamped, with its
+/// phase-1 result.
+type Item = (Frame, Mapped);
 
-fn stamp(f: &CapturedFrame, clock: Option<&Clock>) -> (i64, SyncState, u64) {
-    if let Some(g) = f.gps {
-        return g;
-    }
-    let host = f.host_ns.unwrap_or(f.capture_ns);
-    match clock {
-        Some(c) => {
-            let s = c.stamp(host);
-            (s.gps_ns, s.sync, s.sigma_ns)
-        }
-        None => (host, SyncState::Unsynced, 1_000_000_000),
+/// Stamps `f` with GPS time unless its source already did.
+fn stamp(f: &mut Frame, clock: Option<&Clock>) {
+    if f.gps.is_none() {
+        f.gps = clock.map(|c| c.stamp(f.host_time_ns()));
     }
 }
 
@@ -359,7 +353,7 @@ fn capture_loop(
         if counters.stop.load(Ordering::Relaxed) {
             break Ok(());
         }
-        let f = match capture.next_frame() {
+        let mut f = match capture.next_frame() {
             Ok(Some(f)) => f,
             Ok(None) => break Ok(()),
             Err(e) => break Err(anyhow!(e).context("capture")),
@@ -372,13 +366,13 @@ fn capture_loop(
                 std::thread::sleep(due - now);
             }
         }
-        let t = stamp(&f, clock);
+        stamp(&mut f, clock);
         counters.frames_in.fetch_add(1, Ordering::Relaxed);
         let mapped = match deck.process(&f.image(), f.frame) {
             Ok(m) => m,
             Err(e) => break Err(anyhow!(e).context("mapping")),
         };
-        if !queue.push((f, t, mapped)) {
+        if !queue.push((f, mapped)) {
             break Ok(());
         }
     };
@@ -416,10 +410,10 @@ fn process_loop(
     let mut last_summary = Instant::now();
     let mut first_frame: Option<Instant> = None;
     let result: Result<()> = (|| {
-        while let Some((f, stamp, mapped)) = queue.pop() {
+        while let Some((f, mapped)) = queue.pop() {
             first_frame.get_or_insert_with(Instant::now);
             let msg = perception
-                .process(&f.with_stamp(stamp), mapped)
+                .process(&f, mapped)
                 .with_context(|| format!("frame {}", f.frame))?;
             report.frames_out += 1;
             if msg.static_deck {
@@ -577,8 +571,8 @@ pub async fn record(
     let s2 = stop.clone();
     let bitrate = cfg.record.bitrate;
     let source = match cfg.clock.source {
-        crate::config::ClockSourceKind::Gpsd => ClockSource::GpsdPps,
-        crate::config::ClockSourceKind::System => ClockSource::System,
+        crate::clock::ClockSourceKind::Gpsd => ClockSource::GpsdPps,
+        crate::clock::ClockSourceKind::System => ClockSource::System,
     };
     let worker = tokio::task::spawn_blocking(move || {
         record_frames(
@@ -639,10 +633,11 @@ pub fn record_frames(
     let mut records: Vec<IndexRecord> = Vec::new();
     let start = Instant::now();
     while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| start.elapsed() < d) {
-        let Some(f) = capture.next_frame()? else {
+        let Some(mut f) = capture.next_frame()? else {
             break;
         };
-        let (gps_ns, sync, sigma) = stamp(&f, Some(clock));
+        stamp(&mut f, Some(clock));
+        let gps = f.stamp();
         yuv.read_rgb8(RgbSliceU8::new(&f.rgb, (w as usize, h as usize)));
         let bits = enc
             .encode(&yuv)
@@ -657,9 +652,9 @@ pub fn record_frames(
         let r = IndexRecord {
             frame: records.len() as u64,
             capture_ns,
-            gps_ns,
-            sync,
-            gps_sigma_ns: sigma,
+            gps_ns: gps.gps_ns,
+            sync: gps.sync,
+            gps_sigma_ns: gps.sigma_ns,
         };
         writeln!(index_file, "{}", index_line(&r))?;
         index_file.flush()?;

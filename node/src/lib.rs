@@ -27,6 +27,8 @@ pub mod config;
 pub mod daemon;
 pub mod deck;
 pub mod detect;
+pub mod frame;
+pub mod image;
 pub mod logging;
 pub mod motion;
 pub mod pipeline;

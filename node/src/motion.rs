@@ -12,24 +12,41 @@
 //! when at least `min_changed` of the points did. Without a mapping the
 //! answer is "moving" (the safe side).
 
-use crate::deck::mapping::{DeckMapping, Quality};
-use crate::deck::pyramid::Gray;
+use deckwatch_proto::message::MappingState;
+use serde::{Deserialize, Serialize};
+
+use crate::deck::mapping::DeckMapping;
+use crate::image::Gray;
 
 /// Spacing of the sampling grid on the first frame, pixels.
 pub const GRID_STEP_PX: usize = 8;
 
-/// Settings of the motion test.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Settings of the motion test: the `[motion]` section of the node's
+/// config.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct MotionParams {
+    /// Skip the models on frames where nothing moves on the deck and no
+    /// vehicle is tracked (default true); off, they run on every frame.
+    pub enabled: bool,
+    /// A deck sample "moves" when its grey level changes by more than
+    /// this (grey levels, default 24).
     pub threshold: u8,
+    /// The deck moves when at least this share of its samples do (default
+    /// 0.002).
     pub min_changed: f32,
+    /// Run the models at least every this many frames regardless (default
+    /// 15).
+    pub check_every: u32,
 }
 
 impl Default for MotionParams {
     fn default() -> Self {
         Self {
+            enabled: true,
             threshold: 24,
             min_changed: 0.002,
+            check_every: 15,
         }
     }
 }
@@ -93,7 +110,7 @@ impl MotionGate {
             changed: 1.0,
             compared: 0,
         };
-        if mapping.quality == Quality::Lost || mapping.fit.is_none() {
+        if mapping.quality == MappingState::Lost || mapping.fit.is_none() {
             self.prev.clear();
             return moving;
         }

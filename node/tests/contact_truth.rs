@@ -16,12 +16,8 @@ use std::collections::BTreeMap;
 
 use common::chosen_cameras;
 
-use deckwatch_node::detect::yolo::Rgb;
-use deckwatch_node::detect::yolo::{Mask, Region};
-use deckwatch_node::tires::contact::{contact_point_on, ContactPoint, EdgeSnap};
-use deckwatch_node::tires::hub::{hub_centre, HubParams};
-use deckwatch_node::tires::silhouette::{Drawing, Sampling, TireShape};
-use deckwatch_proto::Side;
+use deckwatch_node::image::{Mask, Region, Rgb};
+use deckwatch_node::tires::contact::{contact_point_on, EdgeSnap};
 use deckwatch_sim::math::v3;
 use deckwatch_sim::mesh::decode_id;
 use deckwatch_sim::record::{pixel_truth, render_frame};
@@ -90,20 +86,9 @@ fn distance(mask: &Mask, u: f64, v: f64) -> f64 {
 /// 1 cm towards the camera).
 ///
 /// With the outline snapped to the rendered image's edge ([`EdgeSnap`],
-/// which the pipeline does to the model's coarse masks), and with the
-/// point then moved along its support line to under the hub
-/// ([`hub_centre`], the pipeline's option), an exact mask gets somewhat
-/// worse, and this holds it there: p95 ≤ 3.5 px within 10 m and ≤ 2.5 px
-/// beyond, bias within 1.2 and 0.8 px. On camera 4 (the N
-/// shoulder, tire faces in sun) the image's edge lies +0.2–0.5 px right
-/// and +0.2–0.7 px down from the id buffer's at 10–70 m, 4–13 cm towards
-/// the camera; on camera 6 (faces in shade) within 0.2 px.
-///
-/// With the rule's own error drawn out ([`Drawing::without_rule_error`], as `[tires]
-/// rule_error = "centre"` does: the renderer samples pixel centres), the
-/// mask bars, and a mean error along the deck within ±3 cm at 10–50 m.
-/// And the drawing itself: the tire of its own shape drawn at its truth
-/// puts the rule's point where the exact mask does (median ≤ 0.05 px).
+/// which the pipeline does to the model's coarse masks), an exact mask
+/// gets somewhat worse, and this holds it there: p95 ≤ 3.5 px within
+/// 10 m and ≤ 2.5 px beyond, bias within 1.2 and 0.8 px.
 #[test]
 fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
     let failures = exact_masks("t07", &[4, 6]);
@@ -113,11 +98,8 @@ fn t07_contact_rule_on_exact_masks_is_sharp_and_unbiased() {
 /// The same bars on chosen cameras, each vehicle apart:
 /// `DECKWATCH_CONTACT_CAMERAS="t09:5,t09:7"` (scenario:camera, comma
 /// separated; default `t07:4,t07:6`, the test above). `t09:5` fails them
-/// today: its westbound truck, in the near lane with its faces seen nearly
-/// edge-on where the road runs at 54° in the image, lies +3 to +10 cm
-/// along the deck at 20–50 m on the masks alone and +7 to +15 cm at
-/// 30–50 m snapped (`node/README.md`, "The contact rule at grazing
-/// views").
+/// today: its westbound truck's faces are seen nearly edge-on, where the
+/// rule is biased along the road (`docs/node.md`).
 #[test]
 #[ignore = "a report on chosen cameras, under a minute each: run with --ignored"]
 fn chosen_cameras_contact_rule_on_exact_masks() {
@@ -140,15 +122,8 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
         // Per way (mask alone, snapped), vehicle and 10 m of ground
         // distance: signed (du, dv) px and (ex, ey) m.
         let mut bins: BTreeMap<(&str, u32, u32), Vec<[f64; 4]>> = BTreeMap::new();
-        // Per point: how far the rule's point on the tire drawn at its
-        // truth lies from its point on the exact mask, px.
-        let mut drawn_at_truth: Vec<f64> = Vec::new();
-        // As the pipeline sets it: the sun on the camera's shoulder lights
-        // the tire faces it sees.
-        let snap = EdgeSnap {
-            sunlit: look.sun_side() == Some(rig.mount.side),
-            ..EdgeSnap::default()
-        };
+        // As the pipeline snaps by default.
+        let snap = EdgeSnap::default();
         for k in 0..scenario.frame_count() {
             let img = render_frame(&mut renderer, &rig, &motions, &look, 1, k).clone();
             let t = rig.frame_time(k);
@@ -174,10 +149,6 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                 let px = |q| rig.pixel(&pose, q).0.unwrap();
                 let (a, b) = (px(c + v3(-0.5, 0.0, 0.0)), px(c + v3(0.5, 0.0, 0.0)));
                 let road = ((b.0 - a.0) as f32, (b.1 - a.1) as f32);
-                let vertical = {
-                    let (a, b) = (px(c), px(c + v3(0.0, 0.0, 1.0)));
-                    ((b.0 - a.0) as f32, (b.1 - a.1) as f32)
-                };
                 // The pixel error's deck error, through the local Jacobian.
                 let j = {
                     let h = 0.01;
@@ -194,73 +165,10 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                         (-j[1][0] * du + j[0][0] * dv) / det,
                     )
                 };
-                // The rule's error drawn (`[tires] rule_error = "centre"`:
-                // the renderer samples pixel centres), as the pipeline does
-                // it: a tire of the default shape, its outer face towards
-                // the camera, where the point maps.
-                let project = |x: f64, y: f64, h: f64| rig.pixel(&pose, v3(x, y, h)).0;
-                let outward = if p.side == Side::N { 1.0 } else { -1.0 };
-                let drawing = Drawing {
-                    project: &project,
-                    outward,
-                    shape: TireShape::default(),
-                    travel: road,
-                    sampling: Sampling::Centre,
-                };
-                let drawn_out = |cp: ContactPoint| {
-                    let (gu, gv) = cp.opencv();
-                    let (gu, gv) =
-                        drawing.without_rule_error((f64::from(gu), f64::from(gv)), &|gu, gv| {
-                            let (ex, ey) = to_deck(gu - u, gv - v);
-                            Some((p.x + ex, p.y + ey))
-                        });
-                    ContactPoint {
-                        u: gu as f32 + 0.5,
-                        v: gv as f32 + 0.5,
-                        ..cp
-                    }
-                };
-                // The drawing itself: the tire of its own shape drawn at the
-                // truth is the exact mask, so the rule puts the same point
-                // on both.
-                let axle = &motions[p.vehicle as usize - 1].spec.axles[p.axle as usize];
-                let own = TireShape {
-                    radius_m: axle.tire_radius,
-                    width_m: axle.tire_width,
-                };
-                if let (Some(d), Some(cp)) = (
-                    Drawing {
-                        shape: own,
-                        ..drawing
-                    }
-                    .contact(p.x, p.y, (0.0, 0.0)),
-                    contact_point_on(mask, road, None),
-                ) {
-                    let (gu, gv) = cp.opencv();
-                    drawn_at_truth.push((f64::from(gu) - d.0).hypot(f64::from(gv) - d.1));
-                }
-                for (way, image) in [
-                    ("mask", None),
-                    ("snapped", Some((&rgb, &snap))),
-                    ("hub", Some((&rgb, &snap))),
-                    ("drawn", None),
-                    ("drawn, snapped", Some((&rgb, &snap))),
-                ] {
-                    let Some(mut cp) = contact_point_on(mask, road, image) else {
+                for (way, image) in [("mask", None), ("snapped", Some((&rgb, &snap)))] {
+                    let Some(cp) = contact_point_on(mask, road, image) else {
                         continue;
                     };
-                    if way.starts_with("drawn") {
-                        cp = drawn_out(cp);
-                    }
-                    if way == "hub" {
-                        let Some(h) = hub_centre(mask, &rgb, &HubParams::default()) else {
-                            continue;
-                        };
-                        let Some(moved) = cp.on_line_through(road, h, vertical) else {
-                            continue;
-                        };
-                        cp = moved;
-                    }
                     let (gu, gv) = cp.opencv();
                     let (du, dv) = (f64::from(gu) - u, f64::from(gv) - v);
                     let (ex, ey) = to_deck(du, dv);
@@ -282,20 +190,6 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
         if scored < 200 {
             failures.push(format!("cam{cam:02}: only {scored} points scored"));
         }
-        drawn_at_truth.sort_by(f64::total_cmp);
-        let drawn_p50 = drawn_at_truth
-            .get(drawn_at_truth.len() / 2)
-            .copied()
-            .unwrap_or(f64::INFINITY);
-        eprintln!(
-            "cam{cam:02}: the tire drawn at its truth against its exact mask, the rule's points {drawn_p50:.3} px apart (median of {})",
-            drawn_at_truth.len()
-        );
-        if drawn_p50 > 0.05 {
-            failures.push(format!(
-                "cam{cam:02}: the tire drawn at its truth puts the rule's point {drawn_p50:.3} px (median) from the exact mask's (≤ 0.05)"
-            ));
-        }
         for ((way, vehicle, bin), e) in &bins {
             let n = e.len() as f64;
             let mean = |i: usize| e.iter().map(|s| s[i]).sum::<f64>() / n;
@@ -315,8 +209,8 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                 mean(3)
             );
             let (bar, bias) = match (*way, *bin) {
-                ("mask" | "drawn", 0) => (3.0, 1.0),
-                ("mask" | "drawn", _) => (1.5, 0.3),
+                ("mask", 0) => (3.0, 1.0),
+                ("mask", _) => (1.5, 0.3),
                 (_, 0) => (3.5, 1.2),
                 _ => (2.5, 0.8),
             };

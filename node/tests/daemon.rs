@@ -98,7 +98,7 @@ fn library_messages(config: &Path, stream: &Path) -> Vec<TiresMessage> {
     let mut p = Pipeline::new(cam, v, t, params);
     let mut out = Vec::new();
     while let Some(f) = replay.next_frame().unwrap() {
-        let msg = p.process(&f.with_stamp(f.gps.unwrap())).unwrap();
+        let msg = p.process(&f).unwrap();
         out.push(msg);
     }
     out

@@ -15,7 +15,8 @@ use serde_json::Value;
 use sha2::{Digest, Sha256};
 
 use deckwatch_node::detect::onnx::{Runtime, YoloModel};
-use deckwatch_node::detect::yolo::{BoxXyxy, DecodeParams, Detection, Region, Rgb, Task};
+use deckwatch_node::detect::yolo::{DecodeParams, Detection, Task};
+use deckwatch_node::image::{BoxXyxy, Region, Rgb};
 use deckwatch_node::detect::DetectError;
 use deckwatch_sim::record::render_frame;
 use deckwatch_sim::render::{Look, Renderer};

@@ -9,9 +9,8 @@
 mod common;
 
 use common::{chosen_cameras, percentile, tire_model, vehicle_model, DecodedStream};
-use deckwatch_node::detect::yolo::Rgb;
-use deckwatch_node::pipeline::{DrawnTire, Frame, Pipeline, PipelineParams};
-use deckwatch_node::tires::silhouette::Sampling;
+use deckwatch_node::frame::{Frame, GpsStamp};
+use deckwatch_node::pipeline::{Pipeline, PipelineParams};
 use deckwatch_proto::SyncState;
 use deckwatch_sim::record::pixel_truth;
 use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
@@ -172,27 +171,7 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
         rig.camera_config(),
         vehicles,
         tires,
-        PipelineParams {
-            // `[tires] sun_side`, off unless asked for (N: the render's).
-            sun_side: std::env::var("DECKWATCH_PIPELINE_SUN_SIDE")
-                .ok()
-                .filter(|s| !s.is_empty())
-                .map(|s| s.parse().expect("DECKWATCH_PIPELINE_SUN_SIDE is N or S")),
-            // `[tires] rule_error`, off unless asked for (centre: the
-            // renderer samples pixel centres).
-            drawn_tire: match std::env::var("DECKWATCH_PIPELINE_RULE_ERROR").as_deref() {
-                Ok("area") => Some(DrawnTire::default()),
-                Ok("centre") => Some(DrawnTire {
-                    sampling: Sampling::Centre,
-                    ..DrawnTire::default()
-                }),
-                Ok("off") | Ok("") | Err(_) => None,
-                Ok(other) => {
-                    panic!("DECKWATCH_PIPELINE_RULE_ERROR is off, area or centre, not {other}")
-                }
-            },
-            ..PipelineParams::default()
-        },
+        PipelineParams::default(),
     );
     let mut run = CameraRun {
         tracks: Default::default(),
@@ -213,12 +192,17 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
         let t = rig.frame_time(k);
         let msg = pipeline
             .process(&Frame {
-                image: Rgb::new(1280, 720, &stream.rgb).unwrap(),
                 frame: k,
+                width: 1280,
+                height: 720,
+                rgb: stream.rgb.clone(),
                 capture_ns: (t * 1e9) as i64,
-                gps_ns: (t * 1e9) as i64,
-                sync: SyncState::Locked,
-                gps_sigma_ns: 1000,
+                host_ns: None,
+                gps: Some(GpsStamp {
+                    gps_ns: (t * 1e9) as i64,
+                    sync: SyncState::Locked,
+                    sigma_ns: 1000,
+                }),
             })
             .unwrap();
         assert_eq!(msg.frame, k);

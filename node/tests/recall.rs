@@ -14,7 +14,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use common::{tire_model, vehicle_model, DecodedStream};
-use deckwatch_node::detect::yolo::{DecodeParams, Region, Rgb};
+use deckwatch_node::detect::yolo::DecodeParams;
+use deckwatch_node::image::{Region, Rgb};
 use deckwatch_sim::record::pixel_truth;
 use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
 

@@ -7,8 +7,9 @@
 mod common;
 
 use common::{percentile, DecodedStream};
-use deckwatch_node::deck::mapping::{DeckMapper, MapperParams, Quality};
-use deckwatch_node::deck::pyramid::{rgb_to_gray, Gray};
+use deckwatch_node::deck::mapping::{DeckMapper, MapperParams};
+use deckwatch_proto::message::MappingState;
+use deckwatch_node::image::{rgb_to_gray, Gray};
 use deckwatch_node::deck::tracker::LandmarkState;
 use deckwatch_sim::bridge::CAMERA_COUNT;
 use deckwatch_sim::math::v3;
@@ -98,7 +99,7 @@ fn run_with(scenario: &str, cam: u32, sway: f64, frames: u64, params: MapperPara
         let m = mapper.get_or_insert_with(|| DeckMapper::new(&cfg, g, params).unwrap());
         let mapping = m.process(g);
         let unusable = m.unusable_landmarks();
-        if mapping.quality != Quality::Good {
+        if mapping.quality != MappingState::Good {
             scores.not_good_frames += 1;
         }
         let debug = std::env::var("DEBUG_FRAMES").is_ok();

@@ -20,7 +20,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use common::{vehicle_model, DecodedStream};
-use deckwatch_node::detect::yolo::{BoxXyxy, DecodeParams, Region, Rgb};
+use deckwatch_node::detect::yolo::DecodeParams;
+use deckwatch_node::image::{BoxXyxy, Region, Rgb};
 use deckwatch_node::track::appearance::{ColourHistogram, Embedder};
 use deckwatch_node::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
 use deckwatch_sim::mesh::decode_id;

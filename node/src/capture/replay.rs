@@ -25,7 +25,8 @@ use deckwatch_proto::{CameraConfig, IndexRecord, SyncState};
 use openh264::decoder::Decoder;
 use openh264::formats::YUVSource;
 
-use super::{Capture, CaptureError, CapturedFrame};
+use super::{Capture, CaptureError};
+use crate::frame::{Frame, GpsStamp};
 
 const CHUNK: usize = 1 << 20;
 
@@ -112,7 +113,7 @@ pub struct Replay {
     /// Whether the index carries GPS times (project streams) or not.
     timed: bool,
     next: usize,
-    ready: VecDeque<CapturedFrame>,
+    ready: VecDeque<Frame>,
     width: u32,
     height: u32,
     fps: f64,
@@ -223,14 +224,18 @@ impl Replay {
             )));
         };
         self.next += 1;
-        self.ready.push_back(CapturedFrame {
+        self.ready.push_back(Frame {
             frame: r.frame,
             width: self.width,
             height: self.height,
             rgb,
             capture_ns: r.capture_ns,
             host_ns: None,
-            gps: self.timed.then_some((r.gps_ns, r.sync, r.gps_sigma_ns)),
+            gps: self.timed.then_some(GpsStamp {
+                gps_ns: r.gps_ns,
+                sync: r.sync,
+                sigma_ns: r.gps_sigma_ns,
+            }),
         });
         Ok(())
     }
@@ -245,7 +250,7 @@ impl Capture for Replay {
         false
     }
 
-    fn next_frame(&mut self) -> Result<Option<CapturedFrame>, CaptureError> {
+    fn next_frame(&mut self) -> Result<Option<Frame>, CaptureError> {
         loop {
             if let Some(f) = self.ready.pop_front() {
                 return Ok(Some(f));

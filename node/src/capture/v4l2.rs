@@ -19,7 +19,8 @@ use v4l::io::traits::CaptureStream;
 use v4l::video::Capture as _;
 use v4l::{Device, FourCC};
 
-use super::{Capture, CaptureError, CapturedFrame};
+use super::{Capture, CaptureError};
+use crate::frame::Frame;
 
 fn ns(t: rustix::time::Timespec) -> i64 {
     t.tv_sec * 1_000_000_000 + t.tv_nsec
@@ -123,7 +124,7 @@ impl Capture for V4l2 {
         true
     }
 
-    fn next_frame(&mut self) -> Result<Option<CapturedFrame>, CaptureError> {
+    fn next_frame(&mut self) -> Result<Option<Frame>, CaptureError> {
         let (buf, meta) = self.stream.next().map_err(|e| CaptureError::Source {
             path: self.path.display().to_string(),
             message: format!("capture: {e}"),
@@ -144,7 +145,7 @@ impl Capture for V4l2 {
         let mono = meta.timestamp.sec * 1_000_000_000 + meta.timestamp.usec * 1_000;
         let age = ns(clock_gettime(ClockId::Monotonic)) - mono;
         let host = ns(clock_gettime(ClockId::Realtime)) - age.max(0);
-        let f = CapturedFrame {
+        let f = Frame {
             frame: self.frame,
             width: self.width,
             height: self.height,

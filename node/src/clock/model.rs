@@ -24,7 +24,7 @@ use std::collections::VecDeque;
 
 use deckwatch_proto::SyncState;
 
-use crate::config::ClockSection;
+use crate::frame::GpsStamp;
 
 /// Frequency wander assumed of a free-running host oscillator in holdover
 /// (0.5 ppm: temperature drift of a Raspberry Pi crystal over minutes).
@@ -52,14 +52,6 @@ pub struct ClockSample {
     pub gps_ns: i64,
 }
 
-/// A frame's time: GPS UTC, the clock state and the 1σ uncertainty.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Stamp {
-    pub gps_ns: i64,
-    pub sync: SyncState,
-    pub sigma_ns: u64,
-}
-
 /// The fitted line, offsets relative to `base`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Fit {
@@ -82,7 +74,7 @@ impl Fit {
     }
 }
 
-/// Settings of the model (from `[clock]`).
+/// Settings of the model (from `[clock]`, [`super::ClockSection`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClockParams {
     pub lock_after: usize,
@@ -90,24 +82,6 @@ pub struct ClockParams {
     pub holdover_after_ns: i64,
     pub max_holdover_ns: i64,
     pub outlier_ns: f64,
-}
-
-impl From<&ClockSection> for ClockParams {
-    fn from(c: &ClockSection) -> Self {
-        Self {
-            lock_after: c.lock_after,
-            window: c.window,
-            holdover_after_ns: (c.holdover_after_s * 1e9) as i64,
-            max_holdover_ns: (c.max_holdover_s * 1e9) as i64,
-            outlier_ns: c.outlier_us * 1e3,
-        }
-    }
-}
-
-impl Default for ClockParams {
-    fn default() -> Self {
-        Self::from(&ClockSection::default())
-    }
 }
 
 /// The clock model. See the module docs.
@@ -256,7 +230,7 @@ impl ClockModel {
     /// Stamps a frame captured at local time `local_ns` (asked at `now`).
     /// Unsynced frames carry the local time itself and an uncertainty of
     /// one second, which is a label, not a measurement.
-    pub fn stamp(&self, local_ns: i64, now: i64) -> Stamp {
+    pub fn stamp(&self, local_ns: i64, now: i64) -> GpsStamp {
         let state = self.state(now);
         let base = self.base.unwrap_or(0);
         let (offset, sigma) = match (state, self.locked_fit()) {
@@ -278,7 +252,7 @@ impl ClockModel {
         } else {
             base.wrapping_add(offset.round() as i64)
         };
-        Stamp {
+        GpsStamp {
             gps_ns: local_ns.wrapping_add(offset),
             sync: state,
             sigma_ns: sigma.max(1.0).round() as u64,

@@ -10,7 +10,8 @@
 //! from the first frame is reused in every later frame, which is what makes
 //! tracking drift-free.
 
-use super::pyramid::{level_deriv, level_size, level_window, Gray, Window};
+use super::pyramid::{level_deriv, level_size, level_window, Window};
+use crate::image::Gray;
 
 /// Lucas–Kanade parameters, OpenCV's names and meaning. Defaults are the
 /// thesis's (§4.1.1): 5×5 window, `max_level` 2, stop at 0.01 px or 50

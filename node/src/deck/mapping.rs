@@ -10,40 +10,41 @@
 //!    it, and re-admitted if it passes the checks; the fit is redone;
 //! 4. landmarks untrusted for `recapture_after` frames although a good
 //!    mapping sees them get a new template (see [`super::tracker`]);
-//! 5. the quality is judged: [`Quality::Good`] with at least
+//! 5. the quality is judged: [`MappingState::Good`] with at least
 //!    `min_landmarks_good` landmarks and an RMS residual within
-//!    `max_rms_good_px`; [`Quality::Degraded`] with fewer (≥ 4) or a higher
+//!    `max_rms_good_px`; [`MappingState::Degraded`] with fewer (≥ 4) or a higher
 //!    residual, or when the last good mapping is held because fewer than 4
-//!    landmarks are left (for at most `max_hold_frames`); [`Quality::Lost`]
+//!    landmarks are left (for at most `max_hold_frames`); [`MappingState::Lost`]
 //!    after that.
 //!
 //! [`DeckMapping::map`] undistorts a pixel and maps it to deck X/Y with a
 //! 2×2 covariance from the pixel's own uncertainty and the fit's.
 
+use deckwatch_proto::message::MappingState;
 use deckwatch_proto::{CameraConfig, Distortion, Intrinsics};
+use serde::{Deserialize, Serialize};
 
 use super::homography::{fit, FitOptions};
 use super::pose::{PoseFit, PoseMotion, PosePrior};
-use super::pyramid::Gray;
 use super::tracker::{LandmarkState, LandmarkTracker, Observation, Recapture, TrackerParams};
 use super::undistort::{undistort_jacobian, undistort_pixel, DEFAULT_ITERATIONS};
 use super::DeckError;
+use crate::image::Gray;
 
-/// How far a frame's mapping can be trusted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Quality {
-    Good,
-    Degraded,
-    Lost,
-}
-
-/// Thresholds of the mapping stage.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Thresholds of the mapping stage. The `[mapping]` section of the node's
+/// config sets `max_landmarks`; the rest keep their defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct MapperParams {
+    #[serde(skip)]
     pub tracker: TrackerParams,
+    #[serde(skip)]
     pub fit: FitOptions,
+    #[serde(skip)]
     pub min_landmarks_good: usize,
+    #[serde(skip)]
     pub max_rms_good_px: f64,
+    #[serde(skip)]
     pub max_hold_frames: u64,
     /// The pose covariance uses the residual scatter times this. Tracking
     /// errors of points on one landmark are correlated (the four corners of
@@ -51,11 +52,14 @@ pub struct MapperParams {
     /// the fit understates the error of the fit by up to √(points per
     /// landmark), 2 for four-corner landmarks; 2.5 holds the 90 % ellipse
     /// on the test bridge (2 held 87 % of near-range errors).
+    #[serde(skip)]
     pub sigma_scale: f64,
     /// How fast the camera may turn (1σ, degrees per second) and its centre
     /// move (1σ, m/s): the spread of the prior each frame's pose fit starts
     /// from (the previous frame's pose). Generous for a pole in gusts.
+    #[serde(skip)]
     pub sway_rate_deg_s: f64,
+    #[serde(skip)]
     pub mount_speed_m_s: f64,
     /// Registration noise common to all landmarks of a frame (1σ, pixels),
     /// added to every mapped pixel's covariance. Lucas–Kanade's sub-pixel
@@ -63,18 +67,23 @@ pub struct MapperParams {
     /// gives every landmark alike: the fit absorbs it (the residuals do not
     /// show it) and it moves every mapped point as a pixel error would,
     /// which matters at range, where a pixel spans decimetres.
+    #[serde(skip)]
     pub common_mode_px: f64,
     /// Recapture a landmark's template after this many frames untrusted…
+    #[serde(skip)]
     pub recapture_after: u64,
     /// …where the mapping predicts it to within this (1σ, pixels)…
+    #[serde(skip)]
     pub recapture_max_sigma_px: f64,
     /// …once a candidate has stayed within `recapture_max_gap_px` of the
     /// prediction for this many frames.
+    #[serde(skip)]
     pub recapture_confirm: u32,
+    #[serde(skip)]
     pub recapture_max_gap_px: f32,
-    /// Track at most this many landmarks (0: all), chosen well spread over
-    /// the first frame by [`spread_subset`]. Tracking cost grows with the
-    /// count (72 corners cost 14.5 ms a frame, 8 cost 0.9 ms).
+    /// Track at most this many landmarks (0: all, the default), chosen
+    /// well spread over the first frame by [`spread_subset`]. Fewer cost
+    /// less per frame; the mapping's covariance reflects what is left.
     pub max_landmarks: usize,
 }
 
@@ -140,7 +149,7 @@ pub struct DeckPoint {
 #[derive(Debug, Clone)]
 pub struct DeckMapping {
     pub frame: u64,
-    pub quality: Quality,
+    pub quality: MappingState,
     /// The camera's pose on the deck (deck → undistorted pixel), when there
     /// is one (fresh or held).
     pub fit: Option<PoseFit>,
@@ -172,22 +181,6 @@ impl DeckMapping {
         Some(distorted(&self.intrinsics, &self.distortion, p))
     }
 
-    /// The (distorted) pixel of the point `height` metres above deck point
-    /// `(x, y)` (on the camera's side of the deck), when there is a pose
-    /// and the point is in front of the camera: with
-    /// [`DeckMapping::project`], the image of the vertical there.
-    pub fn project_above(&self, x: f64, y: f64, height: f64) -> Option<(f64, f64)> {
-        let f = self.fit.as_ref()?;
-        let up = self.camera_centre()?[2].signum();
-        let pc = f.rotation * nalgebra::Vector3::new(x, y, up * height) + f.translation;
-        if pc.z <= 1e-9 {
-            return None;
-        }
-        let k = &self.intrinsics;
-        let p = [k.fx * pc.x / pc.z + k.cx, k.fy * pc.y / pc.z + k.cy];
-        Some(distorted(&self.intrinsics, &self.distortion, p))
-    }
-
     /// The camera's centre in deck coordinates (m), from the pose.
     pub fn camera_centre(&self) -> Option<[f64; 3]> {
         let f = self.fit.as_ref()?;
@@ -198,7 +191,7 @@ impl DeckMapping {
     /// Maps a (distorted) pixel to the deck; `pixel_cov` is the pixel's own
     /// covariance (px²). `None` when lost or the pixel is above the horizon.
     pub fn map(&self, u: f64, v: f64, pixel_cov: [[f64; 2]; 2]) -> Option<DeckPoint> {
-        if self.quality == Quality::Lost {
+        if self.quality == MappingState::Lost {
             return None;
         }
         let f = self.fit.as_ref()?;
@@ -540,9 +533,9 @@ impl DeckMapper {
                     0,
                     used,
                     if good {
-                        Quality::Good
+                        MappingState::Good
                     } else {
-                        Quality::Degraded
+                        MappingState::Degraded
                     },
                 )
             }
@@ -551,9 +544,9 @@ impl DeckMapper {
                     Some(f.clone()),
                     frame_no - at,
                     Vec::new(),
-                    Quality::Degraded,
+                    MappingState::Degraded,
                 ),
-                _ => (None, 0, Vec::new(), Quality::Lost),
+                _ => (None, 0, Vec::new(), MappingState::Lost),
             },
         };
         DeckMapping {

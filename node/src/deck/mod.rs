@@ -3,7 +3,7 @@
 //! Wind sways the camera, so the pixel→deck mapping is re-solved in every
 //! frame from landmarks at known FE coordinates (thesis §4.1.1):
 //!
-//! - [`pyramid`]: grey images, Gaussian pyramid windows (OpenCV's `pyrDown`,
+//! - [`pyramid`]: Gaussian pyramid windows (OpenCV's `pyrDown`,
 //!   computed only where needed) and Scharr derivatives.
 //! - [`lk`]: pyramidal Lucas–Kanade for single points, following OpenCV's
 //!   `calcOpticalFlowPyrLK` (window, levels, stop criteria, minimum
@@ -17,7 +17,10 @@
 //!   first-frame appearance, loss and re-acquisition.
 //! - [`mapping`]: the per-frame [`mapping::DeckMapping`] with its quality
 //!   state, mapping pixels to deck X/Y with a 2×2 covariance.
+//! - [`geometry`]: road and travel directions, the camera's shoulder and
+//!   the mapping's summary, as the tire stage asks them of a mapping.
 
+pub mod geometry;
 pub mod homography;
 pub mod lk;
 pub mod mapping;

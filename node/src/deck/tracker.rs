@@ -31,7 +31,7 @@ use std::sync::Arc;
 use deckwatch_proto::Landmark;
 
 use super::lk::{track, LkParams, PointTemplate};
-use super::pyramid::Gray;
+use crate::image::Gray;
 
 /// Thresholds of the tracker.
 #[derive(Debug, Clone, Copy, PartialEq)]

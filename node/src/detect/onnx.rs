@@ -8,13 +8,16 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
+use std::time::Instant;
 
 use ort::session::Session;
 use ort::value::TensorRef;
 
-use super::yolo::{decode, decode_mask, letterbox, DecodeParams, Detection, Layout, Letterbox};
-use super::yolo::{Mask, Region, Rgb, Task};
+use super::yolo::{
+    decode, decode_mask, letterbox, DecodeParams, Detection, Layout, Letterbox, Task,
+};
 use super::DetectError;
+use crate::image::{Mask, Region, Rgb};
 
 /// The process's ONNX Runtime.
 #[derive(Debug)]
@@ -209,16 +212,6 @@ impl YoloModel {
         Ok(raw)
     }
 
-    /// Letterboxes `region` of `img` and runs the model on it.
-    pub fn run(
-        &mut self,
-        img: &Rgb<'_>,
-        region: Region,
-    ) -> Result<(RawOutput, Letterbox), DetectError> {
-        let lb = self.prepare(img, region)?;
-        Ok((self.infer()?, lb))
-    }
-
     /// Decodes a run's detections (boxes in image coordinates).
     pub fn decode(
         &self,
@@ -232,19 +225,45 @@ impl YoloModel {
         })
     }
 
-    /// Decodes a detection's mask from a run's prototypes.
+    /// Decodes a detection of `run` into its mask (segmentation models),
+    /// clipped to an image of size `image`.
     pub fn mask(
         &self,
+        run: &Run,
         det: &Detection,
-        raw: &RawOutput,
-        lb: &Letterbox,
         image: (usize, usize),
     ) -> Result<Option<Mask>, DetectError> {
-        decode_mask(det, &raw.protos, &self.layout, lb, image).map_err(|message| {
-            DetectError::Inference {
+        decode_mask(det, &run.output.protos, &self.layout, &run.letterbox, image).map_err(
+            |message| DetectError::Inference {
                 path: self.path.clone(),
                 message,
-            }
+            },
+        )
+    }
+
+    /// The model on `region` of `img`: letterboxed, run, decoded with
+    /// `params` (boxes in image coordinates), each step timed.
+    pub fn run(
+        &mut self,
+        img: &Rgb<'_>,
+        region: Region,
+        params: &DecodeParams,
+    ) -> Result<Run, DetectError> {
+        let t0 = Instant::now();
+        let letterbox = self.prepare(img, region)?;
+        let prepare_ms = ms(t0);
+        let t0 = Instant::now();
+        let output = self.infer()?;
+        let infer_ms = ms(t0);
+        let t0 = Instant::now();
+        let detections = self.decode(&output, &letterbox, params)?;
+        Ok(Run {
+            detections,
+            output,
+            letterbox,
+            prepare_ms,
+            infer_ms,
+            decode_ms: ms(t0),
         })
     }
 
@@ -255,7 +274,7 @@ impl YoloModel {
         region: Region,
         params: &DecodeParams,
     ) -> Result<Vec<Detection>, DetectError> {
-        Ok(self.detect_raw(img, region, params)?.0)
+        Ok(self.run(img, region, params)?.detections)
     }
 
     /// Detections with their masks (segmentation models).
@@ -265,23 +284,27 @@ impl YoloModel {
         region: Region,
         params: &DecodeParams,
     ) -> Result<Vec<(Detection, Option<Mask>)>, DetectError> {
-        let (dets, raw, lb) = self.detect_raw(img, region, params)?;
-        dets.into_iter()
-            .map(|d| {
-                let m = self.mask(&d, &raw, &lb, (img.width, img.height))?;
-                Ok((d, m))
-            })
+        let run = self.run(img, region, params)?;
+        run.detections
+            .iter()
+            .map(|d| Ok((d.clone(), self.mask(&run, d, (img.width, img.height))?)))
             .collect()
     }
+}
 
-    fn detect_raw(
-        &mut self,
-        img: &Rgb<'_>,
-        region: Region,
-        params: &DecodeParams,
-    ) -> Result<(Vec<Detection>, RawOutput, Letterbox), DetectError> {
-        let (raw, lb) = self.run(img, region)?;
-        let dets = self.decode(&raw, &lb, params)?;
-        Ok((dets, raw, lb))
-    }
+/// One run of a model on an image region ([`YoloModel::run`]): its
+/// detections, what their masks are decoded from, and the milliseconds of
+/// each step.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub detections: Vec<Detection>,
+    pub output: RawOutput,
+    pub letterbox: Letterbox,
+    pub prepare_ms: f64,
+    pub infer_ms: f64,
+    pub decode_ms: f64,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
 }

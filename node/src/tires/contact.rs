@@ -23,7 +23,7 @@
 //! here are edge coordinates (pixel `i` covers `[i, i + 1)`), like the
 //! masks'; [`ContactPoint::opencv`] gives the OpenCV convention.
 
-use crate::detect::yolo::{Mask, Region, Rgb};
+use crate::image::{Mask, Region, Rgb};
 
 /// A tire's contact point in the image.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -129,17 +129,9 @@ fn bottom_edge(mask: &Mask, col: usize) -> Option<f32> {
 /// 0.5–1.2 px below the tire beside the contact (`t09` camera 7), which
 /// put the support point 0.3 px off along the road and 0.2 px down.
 ///
-/// Limits, measured (`node/README.md`): the step is taken between two
-/// rows, so a faint edge spread over two (rubber in shade on shaded road,
-/// 16 on 22 grey levels, crossed obliquely) can be missed and a farther,
-/// stronger one taken; thresholds on the rise over two rows were worse end
-/// to end. On exact masks of sunlit tire faces the image's edge lies
-/// 0.2–0.7 px lower than the mask's (`tests/contact_truth.rs`): beside the
-/// contact, on the side away from the sun, the tire's own shadow on the
-/// road is as dark as the rubber, so the step found there is the shadow's
-/// edge, 0.8 px (median) below the tire's, 2–4 columns from the contact.
-/// Where the face seen is known to be in the sun (`sunlit`), those columns
-/// do not snap down: see [`SHADOW_REACH`].
+/// Limit: the step is taken between two rows, so a faint edge spread over
+/// two (rubber in shade on a shaded road, crossed obliquely) can be missed
+/// and a farther, stronger one taken.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EdgeSnap {
     /// Search this share of the mask's height above and below its edge…
@@ -149,11 +141,6 @@ pub struct EdgeSnap {
     /// The rise in brightness (grey levels, from one row to the next)
     /// that counts as an edge.
     pub min_step: f32,
-    /// The tire's face seen is in the sun, so its own shadow lies on the
-    /// road beside the contact on the camera's side ([`SHADOW_REACH`]);
-    /// the pipeline sets it from `[tires] sun_side` and the camera's
-    /// shoulder.
-    pub sunlit: bool,
 }
 
 impl Default for EdgeSnap {
@@ -162,28 +149,9 @@ impl Default for EdgeSnap {
             reach: 0.1,
             min_reach_px: 2.0,
             min_step: 4.0,
-            sunlit: false,
         }
     }
 }
-
-/// On a sunlit face, the share of the mask's width, on the camera's side of
-/// the mask's own support point along the road, where the outline does not
-/// snap down.
-///
-/// Why: with the sun on the camera's side of the tire, the tire's shadow
-/// falls behind its outer face and back along the road. A camera that
-/// looks along the road sees under the face's bottom arc on its own side
-/// of the contact (the arc rises off the road there and the line of sight
-/// grazes it), onto that shadow, which is as dark as sunlit rubber; so in
-/// those columns the only step is the shadow's edge, below the tire's, and
-/// the snapped outline is flatter than the tire's, which moves the support
-/// point along the road towards the camera. Farther from the contact the
-/// arc stands higher than the shadow reaches. On the renderer's exact
-/// masks of `t07` camera 4 (N shoulder, sun from the N) the snap moved the
-/// points 4–11 cm towards the camera at 10–70 m and with this rule they
-/// are within 2.6 cm, as the mask alone (`tests/contact_truth.rs`).
-pub const SHADOW_REACH: f32 = 0.15;
 
 impl EdgeSnap {
     /// The image's tire–road edge in image column `x` nearest to `edge`
@@ -219,39 +187,6 @@ impl EdgeSnap {
     }
 }
 
-/// In the columns within [`SHADOW_REACH`] of the mask's width on the
-/// camera's side of the mask's own support point (at column position
-/// `own_u`), a snap below the mask's `outline` gives way to the outline.
-/// The camera's side along the road is the one down the image (nearer
-/// ground lies lower); a road level in the image (`nx`, the down normal's
-/// x, near 0) has none, and nothing changes.
-fn keep_above_own_shadow(
-    r: &Region,
-    nx: f32,
-    own_u: f32,
-    outline: &[Option<f32>],
-    snapped: &mut [Option<f32>],
-) {
-    // The tangent (ny, −nx) or its opposite, whichever points down the
-    // image, runs towards the camera; its sense across the columns:
-    if nx.abs() < 0.05 {
-        return;
-    }
-    let near = if nx < 0.0 { 1.0 } else { -1.0 };
-    let reach = SHADOW_REACH * r.width as f32;
-    for (c, (edge, snap)) in outline.iter().zip(snapped.iter_mut()).enumerate() {
-        let off = ((r.x + c) as f32 + 0.5 - own_u) * near;
-        if off <= 0.5 || off > reach {
-            continue;
-        }
-        if let (Some(m), Some(sv)) = (*edge, *snap) {
-            if sv > m {
-                *snap = Some(m);
-            }
-        }
-    }
-}
-
 /// The contact point of a tire mask for a vehicle travelling along image
 /// direction `travel` (any length, either sense) at the tire; `None` for
 /// an empty or malformed mask or a travel direction that is (nearly)
@@ -277,17 +212,11 @@ pub fn contact_point_on(
     let mut edges = outline.clone();
     if let Some((img, snap)) = image {
         let reach = (snap.reach * r.height as f32).max(snap.min_reach_px);
-        let mut snapped: Vec<Option<f32>> = edges
+        let snapped: Vec<Option<f32>> = edges
             .iter()
             .enumerate()
             .map(|(c, e)| e.and_then(|v| snap.snap(img, r.x + c, v, reach)))
             .collect();
-        if snap.sunlit {
-            // The mask's own support point, as `contact_point` finds it.
-            if let Some(own) = support_point(&outline, outline.clone(), r, (nx, ny), columns) {
-                keep_above_own_shadow(r, nx, own.u, &outline, &mut snapped);
-            }
-        }
         // The columns where the image shows no edge are left out (see
         // `EdgeSnap`), unless too few show one.
         if snapped.iter().flatten().count() >= MIN_SNAPPED_COLUMNS {
@@ -376,7 +305,7 @@ fn support_point(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::yolo::Region;
+    use crate::image::Region;
 
     /// An anti-aliased ellipse mask: centre, semi-axes, rotation; the
     /// probability is the pixel's covered share (16×16 samples).
@@ -585,91 +514,6 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn a_sunlit_faces_own_shadow_beside_the_contact_does_not_pull_the_point_along() {
-        // A sunlit tire (rubber 30 on road 52) seen along a road that runs
-        // down to the right towards the camera; on that side of the
-        // contact the tire's own shadow (as dark as the rubber) lies below
-        // its edge, from nothing at the contact to 1.2 px 4 columns on
-        // (`t09` camera 5: 2–4 columns, 0.8 px median). The mask is exact;
-        // its own point is 0.2 px along the road from the truth.
-        let (w, h) = (120, 100);
-        let e = (60.3, 48.0, 12.0, 22.0, 0.0);
-        let travel = (1.0, 0.5);
-        let l = 1.25f32.sqrt();
-        let n = (-0.5 / l, 1.0 / l);
-        let want = support(e.0, e.1, e.2, e.3, e.4, n);
-        let bottom = |x: f32| e.1 + e.3 * (1.0 - ((x - e.0) / e.2).powi(2)).max(0.0).sqrt();
-        let mask_all = ellipse(
-            e.0,
-            e.1,
-            e.2,
-            e.3,
-            e.4,
-            Region {
-                x: 0,
-                y: 0,
-                width: w,
-                height: h,
-            },
-        );
-        // `side` 1: the shadow on the camera's side (right), -1: the far side.
-        let with_shadow = |side: f32| {
-            let mut data = Vec::with_capacity(w * h * 3);
-            for (i, p) in mask_all.prob.iter().enumerate() {
-                let (x, y) = ((i % w) as f32 + 0.5, (i / w) as f32 + 0.5);
-                let off = (x - want.0) * side;
-                let shadow = off > 0.0 && off < 4.0 && y < bottom(x) + 0.3 * off;
-                let ground = if shadow { 30.0 } else { 52.0 };
-                let g = (p * 30.0 + (1.0 - p) * ground).round() as u8;
-                data.extend([g, g, g]);
-            }
-            data
-        };
-        let data = with_shadow(1.0);
-        let img = Rgb::new(w, h, &data).unwrap();
-        let region = Region {
-            x: 47,
-            y: 25,
-            width: 27,
-            height: 46,
-        };
-        let m = ellipse(e.0, e.1, e.2, e.3, e.4, region);
-        let along = |p: ContactPoint| (p.u - want.0) * n.1 - (p.v - want.1) * n.0;
-        let across = |p: ContactPoint| (p.u - want.0) * n.0 + (p.v - want.1) * n.1;
-        let plain = EdgeSnap::default();
-        let own = contact_point(&m, travel).unwrap();
-        let followed = contact_point_on(&m, travel, Some((&img, &plain))).unwrap();
-        assert!(
-            along(followed).abs() > 0.4,
-            "the shadow pulls the snapped point along the road: {} px",
-            along(followed)
-        );
-        let sunlit = EdgeSnap {
-            sunlit: true,
-            ..plain
-        };
-        let got = contact_point_on(&m, travel, Some((&img, &sunlit))).unwrap();
-        assert!(
-            (along(got) - along(own)).abs() < 0.15 && across(got).abs() < 0.1,
-            "sunlit: {got:?}, want {want:?} ({} px along, {} across; the mask's own {})",
-            along(got),
-            across(got),
-            along(own)
-        );
-        // The rule is the camera's side only: a shadow on the far side of
-        // the contact is followed as before (to the rule's change in the
-        // exact edges' sub-pixel snaps on the right).
-        let data = with_shadow(-1.0);
-        let far = Rgb::new(w, h, &data).unwrap();
-        let mirrored = contact_point_on(&m, travel, Some((&far, &sunlit))).unwrap();
-        let as_before = contact_point_on(&m, travel, Some((&far, &plain))).unwrap();
-        assert!(
-            (mirrored.u - as_before.u).hypot(mirrored.v - as_before.v) < 0.05,
-            "{mirrored:?} against {as_before:?}"
-        );
     }
 
     #[test]

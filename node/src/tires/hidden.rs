@@ -1,23 +1,13 @@
-//! Tires partly hidden behind another tire of the same vehicle.
+//! Contacts hidden by another tire of the same vehicle.
 //!
-//! From a camera beside the lane, a tandem's two tires line up: the nearer
-//! one hides the farther one's lower part on its side, and the farther
-//! tire's mask, cut there, puts the support point (`contact`) along the
-//! road on the visible side of the cut — on `t09`'s middle pairs the
-//! farther tandem tire of the truck in the near lane came out 10–25 cm
-//! off (mean), every other tire 2–8 cm. A tire whose box meets the box of
-//! a tire lower in the image (nearer on the road) is taken as hidden, and
-//! the pipeline can widen its σ (`PipelineParams::hidden_sigma_factor`).
-//!
-//! Where the nearer tire hides the farther one's contact itself, the
-//! farther mask's bottom is the nearer tire's outline, not the road: the
-//! point found there lies just above the nearer tire's mask
-//! ([`contact_on_another`]), and measures nothing of the
-//! contact (on `t09` camera 5 such points erred by up to 1.1 m along the
-//! road, 6 px, at 30 m); the pipeline leaves them out
-//! (`PipelineParams::occlusion_probe_px`).
+//! From a camera beside the lane, a tandem's two tires line up and the
+//! nearer one can hide the farther one's contact itself. The farther
+//! mask's bottom is then the nearer tire's outline, not the road: the
+//! point found there lies just above the nearer tire's mask and measures
+//! nothing of the contact (errors of up to a metre along the road), so the
+//! tire stage leaves such points out ([`contact_on_another`]).
 
-use crate::detect::yolo::{BoxXyxy, Mask};
+use crate::image::Mask;
 
 /// Whether the road just below contact point `at` (edge coordinates) is
 /// another tire: any of `others` holds the pixel `probe_px` below it in
@@ -39,29 +29,10 @@ pub fn contact_on_another<'a>(
         .any(|m| rows.iter().any(|&y| m.at(x, y) >= 0.5))
 }
 
-/// For each box, whether it meets (overlaps, or lies within `touch` px
-/// of) a box whose bottom is lower in the image.
-pub fn hidden_behind(boxes: &[BoxXyxy], touch: f32) -> Vec<bool> {
-    boxes
-        .iter()
-        .enumerate()
-        .map(|(i, a)| {
-            boxes.iter().enumerate().any(|(j, b)| {
-                j != i
-                    && b.y2 > a.y2
-                    && a.x1 < b.x2 + touch
-                    && b.x1 < a.x2 + touch
-                    && a.y1 < b.y2 + touch
-                    && b.y1 < a.y2 + touch
-            })
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::yolo::Region;
+    use crate::image::Region;
 
     /// A mask holding the pixels of `region` whose centres satisfy `inside`.
     fn mask(region: Region, inside: impl Fn(f32, f32) -> bool) -> Mask {
@@ -98,30 +69,5 @@ mod tests {
         // No other mask, or outside the image: not hidden.
         assert!(!contact_on_another((45.0, 41.0), [], 2.0));
         assert!(!contact_on_another((-1.0, 41.0), [&near], 2.0));
-    }
-
-    fn bx(x1: f32, y1: f32, x2: f32, y2: f32) -> BoxXyxy {
-        BoxXyxy { x1, y1, x2, y2 }
-    }
-
-    #[test]
-    fn the_farther_of_two_overlapping_tires_is_hidden() {
-        // A tandem seen along the lane: the nearer tire (lower, larger)
-        // overlaps the farther one; a front tire stands apart.
-        let boxes = [
-            bx(100.0, 100.0, 130.0, 140.0),
-            bx(122.0, 104.0, 156.0, 150.0),
-            bx(300.0, 90.0, 325.0, 125.0),
-        ];
-        assert_eq!(hidden_behind(&boxes, 0.0), [true, false, false]);
-    }
-
-    #[test]
-    fn boxes_apart_hide_nothing_unless_within_the_touch_distance() {
-        let boxes = [bx(0.0, 0.0, 10.0, 10.0), bx(11.0, 0.0, 21.0, 12.0)];
-        assert_eq!(hidden_behind(&boxes, 0.0), [false, false]);
-        assert_eq!(hidden_behind(&boxes, 2.0), [true, false]);
-        assert!(hidden_behind(&[], 1.0).is_empty());
-        assert_eq!(hidden_behind(&boxes[..1], 5.0), [false]);
     }
 }

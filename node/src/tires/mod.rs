@@ -1,20 +1,18 @@
-//! Phase 3, the geometry side: from a tire's mask to its contact point.
+//! Stage 3: from a confirmed vehicle's crop to its tires on the deck.
 //!
+//! - [`stage`]: the tire stage itself ([`stage::TireStage`]) and its
+//!   settings, the `[tires]` section.
 //! - [`contact`]: the contact point of a tire mask with the road (the
-//!   support point of the mask across the travel direction, sub-pixel).
-//! - [`hub`]: the bright hub at the middle of a tire's outer face, whose
-//!   centre places the contact point along the road.
-//! - [`silhouette`]: a tire drawn standing on the deck through the
-//!   camera's projection, and what the contact rule finds on it (its
-//!   error at grazing views).
+//!   support point of the mask across the travel direction, sub-pixel,
+//!   snapped to the image's tire–road edge).
+//! - [`hidden`]: contacts hidden by another tire of the same vehicle.
 //! - [`side`]: which of a vehicle's tires face the camera (the far side's
 //!   are left out).
-//! - [`hidden`]: tires partly hidden behind another of the same vehicle
-//!   (their masks are cut where the road meets them; the pipeline can
-//!   widen their σ).
+//! - [`track`]: tires tracked within their vehicle and numbered front to
+//!   rear.
 
 pub mod contact;
 pub mod hidden;
-pub mod hub;
 pub mod side;
-pub mod silhouette;
+pub mod stage;
+pub mod track;

@@ -4,7 +4,7 @@
 //! [`Embedder`] is the plug: [`ColourHistogram`] needs no model and is the
 //! default; a re-identification network can implement the same trait.
 
-use crate::detect::yolo::{BoxXyxy, Rgb};
+use crate::image::{BoxXyxy, Rgb};
 
 /// Turns detection boxes of an image into unit-length feature vectors.
 pub trait Embedder {
