@@ -1,0 +1,195 @@
+//! Builders of the merge tests' inputs: trucks' tires, and the messages
+//! of cameras that see them.
+
+use deckwatch_proto::message::{
+    MappingInfo, MappingState, TireObservation, TiresMessage, VehicleObservation, WorldPoint,
+};
+use deckwatch_proto::Side;
+
+use crate::merge::{MergeParams, Merger, Passage};
+
+pub(super) const MS: i64 = 1_000_000;
+pub(super) const FRAME: i64 = 33_333_333;
+
+/// A tri-axle truck's tires at time t: front at x0 + v t, axles 0, 3.6,
+/// 4.9 m behind it, lane centre `y`.
+pub(super) fn tires(x0: f64, v: f64, y: f64, t: i64) -> Vec<(u32, Side, f64, f64)> {
+    let dir = v.signum();
+    let front = x0 + v * t as f64 * 1e-9;
+    let mut out = Vec::new();
+    for (a, off) in [(0u32, 0.0), (1, 3.6), (2, 4.9)] {
+        for (side, dy) in [(Side::N, 1.2), (Side::S, -1.2)] {
+            out.push((a, side, front - dir * off, y + dy));
+        }
+    }
+    out
+}
+
+/// A camera's message: it sees the tires on its side within its X range,
+/// with a deterministic error pattern of ±`noise` m.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn message(
+    camera: &str,
+    side: Side,
+    range: (f64, f64),
+    t: i64,
+    trucks: &[(u64, f64, f64, f64)],
+    noise: f64,
+) -> TiresMessage {
+    let mut m = TiresMessage::new(
+        "b",
+        camera,
+        0,
+        MappingInfo {
+            state: MappingState::Good,
+            landmarks: 8,
+            rms_px: Some(0.1),
+            held_frames: 0,
+        },
+    );
+    m.gps_ns = t;
+    m.gps_sigma_ns = 1_000;
+    for &(track, x0, v, y) in trucks {
+        let mut obs = Vec::new();
+        for (i, (a, s, x, yy)) in tires(x0, v, y, t).into_iter().enumerate() {
+            if s != side || !(range.0..=range.1).contains(&x) {
+                continue;
+            }
+            let e = noise
+                * if (i as i64 + t / FRAME) % 2 == 0 {
+                    1.0
+                } else {
+                    -1.0
+                };
+            obs.push(TireObservation {
+                tire: i as u32,
+                axle: a,
+                side: s,
+                confidence: 0.9,
+                pixel: [0.0, 0.0],
+                world: Some(WorldPoint {
+                    x: x + e,
+                    y: yy - e,
+                    cov: [[0.0004, 0.0], [0.0, 0.0004]],
+                }),
+            });
+        }
+        if !obs.is_empty() {
+            m.vehicles.push(VehicleObservation {
+                track,
+                class: "dump_truck".into(),
+                confidence: 0.9,
+                bbox: [0.0; 4],
+                tires: obs,
+            });
+        }
+    }
+    m
+}
+
+/// A truck as [`message`] takes it: (camera track, front X at time 0 (m),
+/// velocity along X (m/s), lane centre Y (m)).
+pub(super) type Truck = (u64, f64, f64, f64);
+
+/// A test camera: sees one side's tires within an X range (m), stamps its
+/// frames `delay_ns` after the frame times, with the ±`noise` m error
+/// pattern of [`message`] (default 1 cm).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Cam<'a> {
+    name: &'a str,
+    side: Side,
+    range: (f64, f64),
+    delay_ns: i64,
+    noise: f64,
+}
+
+impl<'a> Cam<'a> {
+    pub(super) const fn new(name: &'a str, side: Side, range: (f64, f64)) -> Self {
+        Self {
+            name,
+            side,
+            range,
+            delay_ns: 0,
+            noise: 0.01,
+        }
+    }
+
+    /// Frames stamped this long (ns) after the frame times.
+    pub(super) const fn delay(self, delay_ns: i64) -> Self {
+        Self { delay_ns, ..self }
+    }
+
+    /// The error pattern's size (m).
+    pub(super) const fn noise(self, noise: f64) -> Self {
+        Self { noise, ..self }
+    }
+
+    /// The camera's message of frame `k` (at `k` [`FRAME`]s plus its delay).
+    pub(super) fn frame(&self, k: i64, trucks: &[Truck]) -> TiresMessage {
+        message(
+            self.name,
+            self.side,
+            self.range,
+            k * FRAME + self.delay_ns,
+            trucks,
+            self.noise,
+        )
+    }
+}
+
+/// Camera `cam`'s `frames` of `trucks`, pushed into `mg`.
+pub(super) fn push_frames(
+    mg: &mut Merger,
+    cam: Cam,
+    frames: std::ops::Range<i64>,
+    trucks: &[Truck],
+) {
+    for k in frames {
+        mg.push(&cam.frame(k, trucks));
+    }
+}
+
+/// One truck at 22 m/s seen by camera `a` for 60 frames but `lost`.
+pub(super) fn one_camera_passage(params: MergeParams, lost: std::ops::Range<i64>) -> Passage {
+    let mut mg = Merger::new(params);
+    let a = Cam::new("a", Side::N, (0.0, 80.0)).noise(0.02);
+    for k in (0..60).filter(|k| !lost.contains(k)) {
+        mg.push(&a.frame(k, &[(1, 10.0, 22.0, -1.8)]));
+    }
+    mg.finish().remove(0)
+}
+
+/// The trucks of the passing tests: (x0, v, y) of [`tires`].
+pub(super) const EAST: (f64, f64, f64) = (5.0, 16.0, -1.8);
+pub(super) const WEST: (f64, f64, f64) = (55.0, -16.0, 1.8);
+
+/// Frame `k` of [`EAST`] and [`WEST`] passing: camera "n" sees both
+/// (tracks 1, 2), camera "s" the trucks `s_tracks` (track, truck).
+pub(super) fn push_passing(mg: &mut Merger, k: i64, s_tracks: &[(u64, (f64, f64, f64))]) {
+    let trucks = [(1, EAST.0, EAST.1, EAST.2), (2, WEST.0, WEST.1, WEST.2)];
+    mg.push(&Cam::new("n", Side::N, (0.0, 60.0)).frame(k, &trucks));
+    let s: Vec<_> = s_tracks
+        .iter()
+        .map(|&(track, (x0, v, y))| (track, x0, v, y))
+        .collect();
+    mg.push(
+        &Cam::new("s", Side::S, (0.0, 60.0))
+            .delay(7 * MS)
+            .frame(k, &s),
+    );
+}
+
+/// `p` is the passage of truck (x0, v, y) of [`tires`]: its speed
+/// within 0.2 m/s, every record within 3 cm.
+pub(super) fn assert_on_truth(p: &Passage, (x0, v, y): (f64, f64, f64)) {
+    assert!((p.velocity[0] - v).abs() < 0.2, "{:?}", p.velocity);
+    for r in &p.records {
+        let truth = tires(x0, v, y, r.time_ns);
+        let (_, _, x, yy) = truth
+            .iter()
+            .find(|(a, s, _, _)| *a == r.axle && *s == r.side)
+            .copied()
+            .expect("axle");
+        assert!((x - r.x).hypot(yy - r.y) < 0.03, "{r:?} vs {x},{yy}");
+    }
+}
