@@ -14,8 +14,8 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
 use deckwatch_aggregator::parquet::read_fused_parquet;
 use deckwatch_aggregator::score::{score, ScoreParams};
@@ -25,61 +25,10 @@ use deckwatch_proto::message::{
 };
 use deckwatch_proto::stream::RecordedStream;
 use deckwatch_proto::truth::read_truth;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// A binary of this build of the workspace. The workspace is built (or
-/// found up to date) once per run the way `cargo test --workspace` builds
-/// it — `cargo test -p deckwatch-e2e` alone would not rebuild the
-/// binaries, and any other build (one package, `--bins` alone) would
-/// unify features differently and rebuild Zenoh.
-fn workspace_binary(name: &str) -> PathBuf {
-    static BUILD: std::sync::Once = std::sync::Once::new();
-    let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap();
-    BUILD.call_once(|| {
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args(["test", "--workspace", "--no-run", "--locked"]);
-        if dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
-        }
-        let st = cmd.current_dir(repo()).status().unwrap();
-        assert!(st.success(), "building the workspace");
-    });
-    let bin = dir.join(name);
-    assert!(bin.is_file(), "{} missing", bin.display());
-    bin
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-struct Kill(Child);
-
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn wait(c: &mut Kill, limit: Duration) -> std::process::ExitStatus {
-    let t = Instant::now();
-    loop {
-        if let Some(s) = c.0.try_wait().unwrap() {
-            return s;
-        }
-        assert!(t.elapsed() < limit, "process did not exit within {limit:?}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
+use deckwatch_testkit::{
+    free_port, ort_library, render_scenario, run_ok, workspace_binary, workspace_root,
+    zenoh_loopback, KillOnDrop, Link,
+};
 
 /// Renders, replays and aggregates; returns what came out.
 fn run_t07_cameras_4_and_6() -> Outcome {
@@ -93,20 +42,7 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
     let aggregator = workspace_binary("deckwatch-aggregator");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("render");
-    let job = deckwatch_sim::record::RenderJob {
-        scenario: deckwatch_sim::scenario::Scenario::preset(scenario).unwrap(),
-        cameras: cameras.to_vec(),
-        seed: 1,
-        sway_deg: deckwatch_sim::scene::DEFAULT_SWAY_DEG,
-        width: 1280,
-        height: 720,
-        look: deckwatch_sim::render::Look::default(),
-        out: out.clone(),
-        png_every: 0,
-        bitrate_bps: 8_000_000,
-        threads: 2,
-    };
-    deckwatch_sim::record::render_job(&job, &|| {}).unwrap();
+    render_scenario(scenario, cameras, &out);
     let streams: Vec<PathBuf> = cameras
         .iter()
         .map(|c| out.join(format!("cam{c:02}")))
@@ -135,11 +71,9 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
     // would be: it connects to the aggregator like the nodes.
     let sub_cfg = {
         let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"peer\"").unwrap();
-        c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-            .unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false")
-            .unwrap();
+        for (key, value) in zenoh_loopback(Link::Connect, port) {
+            c.insert_json5(key, &value).unwrap();
+        }
         c
     };
     use zenoh::Wait;
@@ -152,31 +86,17 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
         .declare_subscriber(fused_vehicles_key(&bridge))
         .wait()
         .unwrap();
-    let check = Command::new(&aggregator)
-        .arg("check-config")
-        .arg(&agg_cfg)
-        .output()
-        .unwrap();
-    assert!(
-        check.status.success(),
-        "{}",
-        String::from_utf8_lossy(&check.stderr)
-    );
+    run_ok(Command::new(&aggregator).arg("check-config").arg(&agg_cfg));
     // The log goes to a file: a pipe read only at the end could fill up.
     let agg_log = dir.path().join("aggregator.log");
-    let mut agg = Kill(
+    let mut agg = KillOnDrop::spawn(
         Command::new(&aggregator)
             .args(["run", "--config"])
             .arg(&agg_cfg)
             .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&agg_log).unwrap())
-            .spawn()
-            .unwrap(),
+            .stderr(std::fs::File::create(&agg_log).unwrap()),
     );
-    let ort = std::env::var_os("DECKWATCH_ORT_LIB").map_or_else(
-        || repo().join(".deps/onnxruntime/libonnxruntime.so.1.31.1"),
-        PathBuf::from,
-    );
+    let ort = ort_library();
     let mut nodes = Vec::new();
     let mut node_logs = Vec::new();
     for (cam, stream) in cams.iter().zip(&streams) {
@@ -187,27 +107,25 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
             format!(
                 "[node]\nbridge = \"{bridge}\"\ncamera = \"{}\"\n[models]\nvehicle = \"{}\"\ntire = \"{}\"\nonnxruntime = \"{}\"\n[zenoh]\nmode = \"peer\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\n[log]\nformat = \"json\"\n",
                 cam.camera,
-                repo().join("models/vehicle-det.onnx").display(),
-                repo().join("models/tire-seg.onnx").display(),
+                workspace_root().join("models/vehicle-det.onnx").display(),
+                workspace_root().join("models/tire-seg.onnx").display(),
                 ort.display()
             ),
         )
         .unwrap();
-        nodes.push(Kill(
+        nodes.push(KillOnDrop::spawn(
             Command::new(&node)
                 .args(["replay", "--pace", "fast", "--config"])
                 .arg(&cfg)
                 .arg("--stream")
                 .arg(stream)
                 .stdout(Stdio::null())
-                .stderr(std::fs::File::create(&log).unwrap())
-                .spawn()
-                .unwrap(),
+                .stderr(std::fs::File::create(&log).unwrap()),
         ));
         node_logs.push((cam.camera.clone(), log));
     }
     for (n, (camera, log)) in nodes.iter_mut().zip(&node_logs) {
-        let status = wait(n, Duration::from_secs(600));
+        let status = n.wait_exit(Duration::from_secs(600));
         if !status.success() {
             let text = std::fs::read_to_string(log).unwrap_or_default();
             let tail: Vec<&str> = text.lines().rev().take(20).collect();
@@ -221,13 +139,8 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
     // Let the last messages arrive, then stop the aggregator: it writes
     // what it holds.
     std::thread::sleep(Duration::from_millis(1500));
-    let pid = agg.0.id().to_string();
-    assert!(Command::new("kill")
-        .args(["-TERM", &pid])
-        .status()
-        .unwrap()
-        .success());
-    let st = wait(&mut agg, Duration::from_secs(30));
+    agg.terminate();
+    let st = agg.wait_exit(Duration::from_secs(30));
     let log = std::fs::read_to_string(&agg_log).unwrap();
     assert!(st.success(), "aggregator: {st}\n{log}");
 
@@ -239,17 +152,12 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
     let offline = dir.path().join("agg-offline");
     let offline_cfg = dir.path().join("aggregator-offline.toml");
     std::fs::write(&offline_cfg, agg_toml(&offline)).unwrap();
-    let merged = Command::new(&aggregator)
-        .args(["merge", "--config"])
-        .arg(&offline_cfg)
-        .arg("--messages")
-        .arg(agg_out.join("messages.jsonl"))
-        .output()
-        .unwrap();
-    assert!(
-        merged.status.success(),
-        "{}",
-        String::from_utf8_lossy(&merged.stderr)
+    run_ok(
+        Command::new(&aggregator)
+            .args(["merge", "--config"])
+            .arg(&offline_cfg)
+            .arg("--messages")
+            .arg(agg_out.join("messages.jsonl")),
     );
     assert_eq!(
         std::fs::read_to_string(offline.join("tires.csv")).unwrap(),

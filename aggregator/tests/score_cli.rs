@@ -8,6 +8,7 @@ use std::process::Command;
 use deckwatch_proto::fused::{write_fused, FusedRecord};
 use deckwatch_proto::truth::write_truth;
 use deckwatch_proto::{Side, TruthRecord, VehicleClass};
+use deckwatch_testkit::{run_exit, run_ok};
 
 const BIN: &str = env!("CARGO_BIN_EXE_deckwatch-aggregator");
 
@@ -50,17 +51,16 @@ fn score_prints_a_table_and_json_and_names_a_bad_line() {
     );
     write_truth(&tp, &gt).unwrap();
     write_fused(&op, &out).unwrap();
-    let r = Command::new(BIN)
-        .args(["score", "--truth"])
-        .arg(&tp)
-        .arg("--output")
-        .arg(&op)
-        .arg("--json")
-        .arg(&jp)
-        .output()
-        .unwrap();
+    let score = || {
+        let mut c = Command::new(BIN);
+        c.args(["score", "--truth"])
+            .arg(&tp)
+            .arg("--output")
+            .arg(&op);
+        c
+    };
+    let r = run_ok(score().arg("--json").arg(&jp));
     let table = String::from_utf8_lossy(&r.stdout);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(
         table.contains("per-frame max tire error max       3.0 cm"),
         "{table}"
@@ -72,15 +72,8 @@ fn score_prints_a_table_and_json_and_names_a_bad_line() {
 
     let text = std::fs::read_to_string(&op).unwrap();
     std::fs::write(&op, text.replacen("dump_truck,0,N,", "dump_truck,0,N,x", 1)).unwrap();
-    let r = Command::new(BIN)
-        .args(["score", "--truth"])
-        .arg(&tp)
-        .arg("--output")
-        .arg(&op)
-        .output()
-        .unwrap();
+    let r = run_exit(&mut score(), 2);
     let err = String::from_utf8_lossy(&r.stderr);
-    assert_eq!(r.status.code(), Some(2), "{err}");
     assert!(err.contains("tires.csv:2"), "{err}");
 }
 
@@ -91,30 +84,23 @@ fn merge_counts_a_bad_line_and_names_a_missing_file() {
     std::fs::write(&cfg, "[aggregator]\nbridge = \"b\"\nout = \"fused\"\n").unwrap();
     let messages = d.path().join("messages.jsonl");
     std::fs::write(&messages, "{\"format\": \"not-a-message\"}\n\n").unwrap();
-    let run = |m: &std::path::Path| {
-        Command::new(BIN)
-            .args(["merge", "--config"])
+    let merge = |m: &std::path::Path| {
+        let mut c = Command::new(BIN);
+        c.args(["merge", "--config"])
             .arg(&cfg)
             .arg("--messages")
-            .arg(m)
-            .output()
-            .unwrap()
+            .arg(m);
+        c
     };
-    let ok = run(&messages);
+    let ok = run_ok(&mut merge(&messages));
     let stdout = String::from_utf8_lossy(&ok.stdout);
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
     assert!(
         stdout.contains("1 messages (1 refused, 0 late), 0 passages"),
         "{stdout}"
     );
     // The outputs exist, empty but for their headers.
     assert!(d.path().join("fused/tires.csv").is_file());
-    let missing = run(&d.path().join("nowhere.jsonl"));
+    let missing = run_exit(&mut merge(&d.path().join("nowhere.jsonl")), 2);
     let stderr = String::from_utf8_lossy(&missing.stderr);
-    assert_eq!(missing.status.code(), Some(2));
     assert!(stderr.contains("nowhere.jsonl"), "{stderr}");
 }

@@ -23,6 +23,7 @@ use deckwatch_node::daemon::load_models;
 use deckwatch_node::pipeline::Pipeline;
 use deckwatch_proto::message::TiresMessage;
 use deckwatch_proto::stream::RecordedStream;
+use deckwatch_testkit::{free_port, render_stream, run_ok};
 use zenoh::Wait;
 
 const NODE: &str = env!("CARGO_BIN_EXE_deckwatch-node");
@@ -54,19 +55,14 @@ fn replay_fps(config: &std::path::Path, stream: &std::path::Path, port: u16) -> 
         })
         .wait()
         .unwrap();
-    let out = Command::new(NODE)
-        .args(["replay", "--pace", "fast", "--config"])
-        .arg(config)
-        .arg("--stream")
-        .arg(stream)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_ok(
+        Command::new(NODE)
+            .args(["replay", "--pace", "fast", "--config"])
+            .arg(config)
+            .arg("--stream")
+            .arg(stream)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped()),
     );
     let log = String::from_utf8_lossy(&out.stderr);
     let done = log
@@ -87,7 +83,7 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let stream = dir.path().join("t07-cam04");
     eprintln!("rendering t07 camera 4 …");
-    common::render_stream("t07", 4, &stream);
+    render_stream("t07", 4, &stream);
     let cam = RecordedStream::open(&stream).unwrap().camera;
     for (label, extra) in [
         ("motion gate on ", ""),
@@ -95,7 +91,7 @@ fn main() {
         ("gate on, 16 landmarks", "\n[mapping]\nmax_landmarks = 16\n"),
     ] {
         let cfg_dir = tempfile::tempdir().unwrap();
-        let port = common::free_port();
+        let port = free_port();
         let config = common::node_config(cfg_dir.path(), &cam.bridge, &cam.camera, port, extra);
         let runs: Vec<(f64, f64)> = (0..RUNS)
             .map(|_| replay_fps(&config, &stream, port))

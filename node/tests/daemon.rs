@@ -18,6 +18,9 @@ use deckwatch_node::daemon::{load_models, record_frames};
 use deckwatch_node::pipeline::Pipeline;
 use deckwatch_proto::message::{status_key, tires_key, StageTimings, StatusMessage, TiresMessage};
 use deckwatch_proto::stream::{ClockSource, RecordedStream};
+use deckwatch_testkit::{
+    free_port, ort_library, render_stream, run_exit, run_ok, workspace_root, KillOnDrop,
+};
 use zenoh::Wait;
 
 const NODE: &str = env!("CARGO_BIN_EXE_deckwatch-node");
@@ -27,25 +30,15 @@ fn t07_cam4() -> &'static Path {
     static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
     DIR.get_or_init(|| {
         let d = tempfile::tempdir().unwrap();
-        common::render_stream("t07", 4, d.path());
+        render_stream("t07", 4, d.path());
         d
     })
     .path()
 }
 
-/// Kills the child if the test fails before it exits.
-struct Child(std::process::Child);
-
-impl Drop for Child {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// A `deckwatch-node replay` process.
-fn replay(config: &Path, stream: &Path, pace: &str, stderr: Stdio) -> Child {
-    Child(
+fn replay(config: &Path, stream: &Path, pace: &str, stderr: Stdio) -> KillOnDrop {
+    KillOnDrop::spawn(
         Command::new(NODE)
             .args(["replay", "--config"])
             .arg(config)
@@ -53,24 +46,8 @@ fn replay(config: &Path, stream: &Path, pace: &str, stderr: Stdio) -> Child {
             .arg(stream)
             .args(["--pace", pace])
             .stdout(Stdio::null())
-            .stderr(stderr)
-            .spawn()
-            .unwrap(),
+            .stderr(stderr),
     )
-}
-
-fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(s) = child.0.try_wait().unwrap() {
-            return s;
-        }
-        assert!(
-            start.elapsed() < limit,
-            "the node did not exit within {limit:?}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 /// Subscribes to `key` and collects decoded messages in arrival order.
@@ -114,7 +91,7 @@ fn replay_publishes_every_frame_in_order_with_the_library_pipelines_tire_points(
     let stream = t07_cam4();
     let rec = RecordedStream::open(stream).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let port = common::free_port();
+    let port = free_port();
     let (bridge, camera) = (rec.camera.bridge.as_str(), rec.camera.camera.as_str());
     let config = common::node_config(dir.path(), bridge, camera, port, "");
     let session = common::zenoh_listener(port);
@@ -123,9 +100,9 @@ fn replay_publishes_every_frame_in_order_with_the_library_pipelines_tire_points(
     let (_status_sub, status_rx) = collect(&session, &status_key(bridge, camera));
 
     let mut child = replay(&config, stream, "fast", Stdio::piped());
-    let status = wait_exit(&mut child, Duration::from_secs(300));
+    let status = child.wait_exit(Duration::from_secs(300));
     let mut log = String::new();
-    if let Some(mut e) = child.0.stderr.take() {
+    if let Some(mut e) = child.stderr.take() {
         use std::io::Read;
         let _ = e.read_to_string(&mut log);
     }
@@ -178,7 +155,7 @@ fn replay_publishes_every_frame_in_order_with_the_library_pipelines_tire_points(
 fn sigterm_drains_flushes_and_exits_0() {
     let stream = t07_cam4();
     let dir = tempfile::tempdir().unwrap();
-    let port = common::free_port();
+    let port = free_port();
     let cam = RecordedStream::open(stream).unwrap().camera;
     let config = common::node_config(dir.path(), &cam.bridge, &cam.camera, port, "");
     let session = common::zenoh_listener(port);
@@ -191,14 +168,9 @@ fn sigterm_drains_flushes_and_exits_0() {
         .expect("a first message");
     let mut got = vec![TiresMessage::decode(&key, &first).unwrap()];
     std::thread::sleep(Duration::from_millis(1000));
-    let pid = child.0.id().to_string();
-    assert!(Command::new("kill")
-        .args(["-TERM", &pid])
-        .status()
-        .unwrap()
-        .success());
+    child.terminate();
     let t = Instant::now();
-    let status = wait_exit(&mut child, Duration::from_secs(30));
+    let status = child.wait_exit(Duration::from_secs(30));
     assert!(status.success(), "exit status after SIGTERM: {status}");
     assert!(
         t.elapsed() < Duration::from_secs(10),
@@ -328,7 +300,7 @@ fn check_config_names_what_is_wrong_and_exits_2() {
                 &|t| {
                     let fake = dir.path().join("g/libfake.so");
                     std::fs::write(&fake, b"not a library").unwrap();
-                    let ort = common::ort_library().display().to_string();
+                    let ort = ort_library().display().to_string();
                     t.replace(&ort, &fake.display().to_string())
                 },
                 None,
@@ -337,13 +309,8 @@ fn check_config_names_what_is_wrong_and_exits_2() {
         ),
     ];
     for (what, path, must_name) in &cases {
-        let out = Command::new(NODE)
-            .arg("check-config")
-            .arg(path)
-            .output()
-            .unwrap();
+        let out = run_exit(Command::new(NODE).arg("check-config").arg(path), 2);
         let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
         let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
         assert_eq!(lines.len(), 1, "{what}: one line expected:\n{err}");
         assert!(lines[0].contains(must_name), "{what}: {err}");
@@ -352,16 +319,7 @@ fn check_config_names_what_is_wrong_and_exits_2() {
     }
     // The unbroken config prints itself resolved and exits 0.
     let good = broken(dir.path(), "ok", &same, None);
-    let out = Command::new(NODE)
-        .arg("check-config")
-        .arg(&good)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_ok(Command::new(NODE).arg("check-config").arg(&good));
     let printed = String::from_utf8(out.stdout).unwrap();
     assert!(printed.contains("max_cosine_distance = 0.3"), "{printed}");
 }
@@ -403,16 +361,16 @@ fn record_writes_a_stream_that_replays_with_its_times() {
 
 #[test]
 fn the_deploy_template_is_a_valid_config() {
-    let template = std::fs::read_to_string(common::repo().join("deploy/node.toml")).unwrap();
+    let template = std::fs::read_to_string(workspace_root().join("deploy/node.toml")).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let real = |t: &str| {
         t.replace(
             "/usr/share/deckwatch/models/",
-            &format!("{}/", common::repo().join("models").display()),
+            &format!("{}/", workspace_root().join("models").display()),
         )
         .replace(
             "/usr/lib/deckwatch/libonnxruntime.so.1.31.1",
-            &common::ort_library().display().to_string(),
+            &ort_library().display().to_string(),
         )
         .replace("camera_config = \"camera-cam04.toml\"\n", "")
     };

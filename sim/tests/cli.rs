@@ -4,14 +4,15 @@
 
 use std::process::Command;
 
+use deckwatch_testkit::{run_exit, run_ok};
+
 fn sim() -> Command {
     Command::new(env!("CARGO_BIN_EXE_deckwatch-sim"))
 }
 
 #[test]
 fn list_shows_the_thirteen_presets_and_sixteen_cameras() {
-    let out = sim().arg("list").output().unwrap();
-    assert!(out.status.success());
+    let out = run_ok(sim().arg("list"));
     let text = String::from_utf8(out.stdout).unwrap();
     for i in 1..=13 {
         assert!(text.contains(&format!("t{i:02}")), "{text}");
@@ -24,31 +25,19 @@ fn list_shows_the_thirteen_presets_and_sixteen_cameras() {
 #[test]
 fn bad_arguments_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let out = sim()
-        .args(["render", "--scenario", "t99", "--out"])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown scenario \"t99\""));
-    let out = sim()
-        .args(["render", "--cameras", "4,16", "--out"])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("camera 16 does not exist"));
+    // `render ARGS --out DIR`, which must exit 2; its stderr.
+    let render = |args: &[&str]| {
+        let out = run_exit(
+            sim().arg("render").args(args).arg("--out").arg(dir.path()),
+            2,
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    assert!(render(&["--scenario", "t99"]).contains("unknown scenario \"t99\""));
+    assert!(render(&["--cameras", "4,16"]).contains("camera 16 does not exist"));
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "name = \"x\"\n[[vehicle]]\nclass = \"car\"\ndirection = \"E\"\nspeed_kmh = 500\nlane = \"N\"\n").unwrap();
-    let out = sim()
-        .args(["render", "--scenario"])
-        .arg(&bad)
-        .arg("--out")
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = render(&["--scenario", bad.to_str().unwrap()]);
     assert!(
         err.contains("bad.toml") && err.contains("vehicle[0].speed_kmh"),
         "{err}"
@@ -65,26 +54,21 @@ fn renders_a_scenario_file_at_low_resolution() {
     )
     .unwrap();
     let out_dir = dir.path().join("out");
-    let out = sim()
-        .args([
-            "render",
-            "--cameras",
-            "0",
-            "--width",
-            "320",
-            "--height",
-            "180",
-            "--scenario",
-        ])
-        .arg(&scen)
-        .arg("--out")
-        .arg(&out_dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_ok(
+        sim()
+            .args([
+                "render",
+                "--cameras",
+                "0",
+                "--width",
+                "320",
+                "--height",
+                "180",
+                "--scenario",
+            ])
+            .arg(&scen)
+            .arg("--out")
+            .arg(&out_dir),
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("cam00"));
     let s = deckwatch_proto::stream::RecordedStream::open(&out_dir.join("cam00")).unwrap();
