@@ -1,6 +1,7 @@
 //! Shared by the node's tests: a scenario rendered, H.264-encoded and
 //! decoded frame by frame, as a camera node would receive it; the ONNX
-//! Runtime and the committed models; percentiles.
+//! Runtime and the committed models; percentiles; node configs and a Zenoh
+//! listener. What is not the node's own comes from `deckwatch-testkit`.
 
 #![allow(dead_code)] // each test crate uses its own part
 
@@ -80,19 +81,8 @@ impl DecodedStream {
     }
 }
 
-/// The repository's root.
-pub fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// `$DECKWATCH_ORT_LIB`, by default the library `deploy/install-deps.sh`
-/// puts in `.deps/onnxruntime/`.
-pub fn ort_library() -> PathBuf {
-    std::env::var_os("DECKWATCH_ORT_LIB").map_or_else(
-        || repo().join(".deps/onnxruntime/libonnxruntime.so.1.31.1"),
-        PathBuf::from,
-    )
-}
+#[allow(unused_imports)] // as above: each test crate uses its own part
+pub use deckwatch_testkit::{free_port, ort_library, workspace_root as repo};
 
 /// The process's ONNX Runtime.
 pub fn runtime() -> &'static Runtime {
@@ -133,35 +123,6 @@ pub fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Renders camera `cam` of preset `scenario` (seed 1, default sway) as a
-/// recorded stream into `dir`, as `deckwatch-sim render` would.
-pub fn render_stream(scenario: &str, cam: u32, dir: &Path) {
-    let job = deckwatch_sim::record::RenderJob {
-        scenario: Scenario::preset(scenario).unwrap(),
-        cameras: vec![cam],
-        seed: 1,
-        sway_deg: deckwatch_sim::scene::DEFAULT_SWAY_DEG,
-        width: 1280,
-        height: 720,
-        look: Look::default(),
-        out: dir.to_path_buf(),
-        png_every: 0,
-        bitrate_bps: 8_000_000,
-        threads: 1,
-    };
-    deckwatch_sim::record::render_camera(&job, cam, dir, &|| {}).unwrap();
-}
-
-/// A free TCP port on 127.0.0.1 (bound and released; good enough for a
-/// test that binds it right away).
-pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// A node config in `dir` for bridge `bridge`, camera `camera`, with the
 /// committed models, connecting to Zenoh at `tcp/127.0.0.1:port`; `extra`
 /// is appended (more sections).
@@ -198,11 +159,9 @@ summary_every_s = 2
 pub fn zenoh_listener(port: u16) -> zenoh::Session {
     use zenoh::Wait;
     let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-        .unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
+    for (key, value) in deckwatch_testkit::zenoh_loopback(deckwatch_testkit::Link::Listen, port) {
+        c.insert_json5(key, &value).unwrap();
+    }
     zenoh::open(c).wait().unwrap()
 }
 
