@@ -15,12 +15,13 @@
 //! | `[motion]` | skipping inference while nothing moves on the deck |
 //! | `[capture]` | the live camera back-end (`v4l2`, `libcamera`) |
 //! | `[clock]` | gpsd address and the clock model's settings |
-//! | `[zenoh]` | a Zenoh config file plus inline overrides, and how long to wait for a subscriber |
+//! | `[zenoh]` | a Zenoh config file plus inline overrides ([`Link`]) |
+//! | `[publish]` | how long to wait for a subscriber, the live backlog, the status period |
 //! | `[queue]`, `[log]`, `[record]` | queue size, log format and summary period, recording bitrate |
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use deckwatch_proto::transport::Link;
 use deckwatch_proto::CameraConfig;
 use serde::{Deserialize, Serialize};
 
@@ -29,8 +30,9 @@ use crate::deck::mapping::MapperParams;
 use crate::detect::yolo::DecodeParams;
 use crate::motion::MotionParams;
 use crate::pipeline::PipelineParams;
+use crate::publish::PublishParams;
 use crate::tires::stage::TireParams;
-use crate::track::deepsort::DeepSortParams;
+use crate::track::params::DeepSortParams;
 
 pub use deckwatch_proto::config::ConfigError;
 
@@ -92,50 +94,6 @@ impl Default for DetectSection {
     }
 }
 
-/// `[track]`: Deep SORT, under its own names.
-///
-/// `max_cosine_distance` is a cosine distance in [0, 2]: the thesis's
-/// value of 2 accepts every appearance and so disables appearance gating;
-/// 0.3 (the default) separates the built-in colour descriptor of two
-/// trucks while keeping one truck's frames together. `recover_age`,
-/// `piece_iou`, `union_iou`, `duplicate_iou` and `drop_parts`
-/// are this tracker's additions to the paper's (see
-/// [`crate::track::deepsort`]); 0 or false turns each off.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrackSection {
-    pub max_cosine_distance: f32,
-    pub nn_budget: usize,
-    pub max_iou_distance: f32,
-    pub max_age: u32,
-    pub n_init: u32,
-    pub iou_max_age: u32,
-    pub recover_age: u32,
-    pub piece_iou: f32,
-    pub union_iou: f32,
-    pub duplicate_iou: f32,
-    pub drop_parts: bool,
-}
-
-impl Default for TrackSection {
-    fn default() -> Self {
-        let d = DeepSortParams::default();
-        Self {
-            max_cosine_distance: d.max_cosine_distance,
-            nn_budget: d.nn_budget,
-            max_iou_distance: d.max_iou_distance,
-            max_age: d.max_age,
-            n_init: d.n_init,
-            iou_max_age: d.iou_max_age,
-            recover_age: d.recover_age,
-            piece_iou: d.piece_iou,
-            union_iou: d.union_iou,
-            duplicate_iou: d.duplicate_iou,
-            drop_parts: d.drop_parts,
-        }
-    }
-}
-
 /// `[capture]`: the live camera.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
@@ -160,64 +118,6 @@ impl Default for CaptureSection {
     fn default() -> Self {
         Self::V4l2 {
             device: default_device(),
-        }
-    }
-}
-
-/// `[zenoh]`: a Zenoh config file (JSON5) with inline overrides on top.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ZenohSection {
-    /// A Zenoh JSON5 config file; Zenoh's defaults when absent.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub config: Option<PathBuf>,
-    /// `peer` or `client`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub mode: Option<String>,
-    /// Endpoints to connect to (`tcp/10.0.0.2:7447`).
-    pub connect: Vec<String>,
-    /// Endpoints to listen on.
-    pub listen: Vec<String>,
-    /// Multicast scouting (off: explicit endpoints only).
-    pub multicast_scouting: bool,
-    /// Further overrides: Zenoh config key → JSON5 value.
-    pub overrides: BTreeMap<String, String>,
-    /// Messages are held (not put) until a subscriber matches, for at most
-    /// this long; replay waits this long and then fails.
-    pub wait_for_subscriber_s: f64,
-    /// Messages held while no subscriber matches (live mode); the oldest
-    /// are dropped and counted beyond it.
-    pub backlog: usize,
-    /// Seconds between `status` messages.
-    pub status_every_s: f64,
-}
-
-impl ZenohSection {
-    /// The Zenoh link this section describes.
-    pub fn link(&self) -> deckwatch_proto::transport::Link {
-        deckwatch_proto::transport::Link {
-            config: self.config.clone(),
-            mode: self.mode.clone(),
-            connect: self.connect.clone(),
-            listen: self.listen.clone(),
-            multicast_scouting: self.multicast_scouting,
-            overrides: self.overrides.clone(),
-        }
-    }
-}
-
-impl Default for ZenohSection {
-    fn default() -> Self {
-        Self {
-            config: None,
-            mode: None,
-            connect: Vec::new(),
-            listen: Vec::new(),
-            multicast_scouting: false,
-            overrides: BTreeMap::new(),
-            wait_for_subscriber_s: 30.0,
-            backlog: 900,
-            status_every_s: 5.0,
         }
     }
 }
@@ -291,8 +191,9 @@ pub struct NodeConfig {
     pub mapping: MapperParams,
     #[serde(default)]
     pub detect: DetectSection,
+    /// `[track]`: Deep SORT under its own names ([`crate::track::params`]).
     #[serde(default)]
-    pub track: TrackSection,
+    pub track: DeepSortParams,
     #[serde(default)]
     pub tires: TireParams,
     #[serde(default)]
@@ -301,8 +202,11 @@ pub struct NodeConfig {
     pub capture: CaptureSection,
     #[serde(default)]
     pub clock: ClockSection,
+    /// `[zenoh]`: a Zenoh config file (JSON5) with inline overrides on top.
     #[serde(default)]
-    pub zenoh: ZenohSection,
+    pub zenoh: Link,
+    #[serde(default)]
+    pub publish: PublishParams,
     #[serde(default)]
     pub queue: QueueSection,
     #[serde(default)]
@@ -403,42 +307,8 @@ impl NodeConfig {
                 return bad(key, format!("{v} is not in [0, 1]"));
             }
         }
-        let t = &self.track;
-        if !(t.max_cosine_distance.is_finite() && (0.0..=2.0).contains(&t.max_cosine_distance)) {
-            return bad(
-                "track.max_cosine_distance",
-                format!(
-                    "{} is not a cosine distance in [0, 2]",
-                    t.max_cosine_distance
-                ),
-            );
-        }
-        if !(t.max_iou_distance.is_finite() && (0.0..=1.0).contains(&t.max_iou_distance)) {
-            return bad(
-                "track.max_iou_distance",
-                format!("{} is not in [0, 1]", t.max_iou_distance),
-            );
-        }
-        for (key, v) in [
-            ("track.piece_iou", t.piece_iou),
-            ("track.union_iou", t.union_iou),
-            ("track.duplicate_iou", t.duplicate_iou),
-        ] {
-            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
-                return bad(key, format!("{v} is not in [0, 1]"));
-            }
-        }
-        if t.n_init == 0 {
-            return bad("track.n_init", "must be at least 1".into());
-        }
-        if t.iou_max_age == 0 || t.iou_max_age > t.max_age {
-            return bad(
-                "track.iou_max_age",
-                format!("{} is not in 1..=max_age ({})", t.iou_max_age, t.max_age),
-            );
-        }
-        if t.nn_budget == 0 {
-            return bad("track.nn_budget", "must be at least 1".into());
+        if let Err(e) = self.track.validate() {
+            return bad(&format!("track.{}", e.key), e.message);
         }
         let ti = &self.tires;
         if !(ti.crop_margin.is_finite() && (0.0..=1.0).contains(&ti.crop_margin)) {
@@ -546,17 +416,17 @@ impl NodeConfig {
             ("clock.reconnect_min_s", c.reconnect_min_s),
             ("clock.reconnect_max_s", c.reconnect_max_s),
             (
-                "zenoh.wait_for_subscriber_s",
-                self.zenoh.wait_for_subscriber_s,
+                "publish.wait_for_subscriber_s",
+                self.publish.wait_for_subscriber_s,
             ),
-            ("zenoh.status_every_s", self.zenoh.status_every_s),
+            ("publish.status_every_s", self.publish.status_every_s),
             ("log.summary_every_s", self.log.summary_every_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(key, format!("{v} is not a positive number"));
             }
         }
-        deckwatch_proto::transport::check_link(&self.zenoh.link()).map_err(|e| ConfigError {
+        deckwatch_proto::transport::check_link(&self.zenoh).map_err(|e| ConfigError {
             path: path.clone(),
             key: Some(e.key),
             message: e.message,
@@ -642,7 +512,6 @@ impl NodeConfig {
                 }
             }
         }
-        let t = &self.track;
         Ok(PipelineParams {
             mapper: self.mapping,
             motion: self.motion,
@@ -652,19 +521,7 @@ impl NodeConfig {
                 classes,
                 ..DecodeParams::default()
             },
-            deepsort: DeepSortParams {
-                max_cosine_distance: t.max_cosine_distance,
-                nn_budget: t.nn_budget,
-                max_iou_distance: t.max_iou_distance,
-                max_age: t.max_age,
-                n_init: t.n_init,
-                iou_max_age: t.iou_max_age,
-                recover_age: t.recover_age,
-                piece_iou: t.piece_iou,
-                union_iou: t.union_iou,
-                duplicate_iou: t.duplicate_iou,
-                drop_parts: t.drop_parts,
-            },
+            deepsort: self.track,
             tire_decode: DecodeParams {
                 confidence: d.tire_confidence,
                 iou: d.tire_iou,

@@ -222,17 +222,17 @@ pub async fn run(
         Source::Replay { .. } => None,
     };
 
-    let zc = zenoh_config(&cfg.zenoh.link())?;
+    let zc = zenoh_config(&cfg.zenoh)?;
     let session = zenoh::open(zc)
         .await
         .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
     let (bridge, cam_id) = (cfg.node.bridge.clone(), cfg.node.camera.clone());
     let hold = match source {
         Source::Replay { .. } => Hold::Replay {
-            first_wait: Duration::from_secs_f64(cfg.zenoh.wait_for_subscriber_s),
+            first_wait: Duration::from_secs_f64(cfg.publish.wait_for_subscriber_s),
         },
         Source::Live => Hold::Live {
-            n: cfg.zenoh.backlog,
+            n: cfg.publish.backlog,
         },
     };
     let outbox = Outbox::declare(&session, &tires_key(&bridge, &cam_id), hold)?;
@@ -406,7 +406,7 @@ fn process_loop(
     let mut last_mapping: Option<MappingInfo> = None;
     let mut vehicles_in_view = 0u32;
     let summary_every = Duration::from_secs_f64(cfg.log.summary_every_s);
-    let status_every = Duration::from_secs_f64(cfg.zenoh.status_every_s);
+    let status_every = Duration::from_secs_f64(cfg.publish.status_every_s);
     let mut last_summary = Instant::now();
     let mut first_frame: Option<Instant> = None;
     let result: Result<()> = (|| {

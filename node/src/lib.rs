@@ -3,6 +3,8 @@
 //!
 //! # Layout
 //!
+//! - [`frame`] and [`image`]: the types every stage shares — the frame
+//!   with its GPS stamp, pixel views, boxes, regions, masks.
 //! - [`deck`]: phase 1 of the thesis's pipeline (§4.1.1, §4.1.4): tracking
 //!   the fixed landmarks with pyramidal Lucas–Kanade optical flow and
 //!   solving, every frame, the homography from pixels to deck (FE)
@@ -11,7 +13,8 @@
 //!   from a configured `libonnxruntime.so`): letterboxing, decoding, NMS,
 //!   masks.
 //! - [`track`]: Deep SORT vehicle tracking.
-//! - [`tires`]: tire contact points from the tire masks.
+//! - [`tires`]: the tire stage — a vehicle's crop to its tires' contact
+//!   points on the deck, tracked within the vehicle.
 //! - [`motion`]: whether anything moves on the deck (sway compensated), so
 //!   that an empty deck costs little.
 //! - [`pipeline`]: one frame in, one `tires` message out — the phases

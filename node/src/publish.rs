@@ -23,6 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use serde::{Deserialize, Serialize};
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
@@ -40,6 +41,30 @@ pub enum PublishError {
 
 fn zerr(e: impl std::fmt::Display) -> PublishError {
     PublishError::Zenoh(e.to_string())
+}
+
+/// The `[publish]` section of the node's config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PublishParams {
+    /// Replay: messages are held (not put) until a subscriber matches, for
+    /// at most this long (s, default 30); then replay fails.
+    pub wait_for_subscriber_s: f64,
+    /// Live: messages held while no subscriber matches (default 900, 30 s
+    /// at 30 fps); the oldest are dropped and counted beyond it.
+    pub backlog: usize,
+    /// Seconds between `status` messages (default 5).
+    pub status_every_s: f64,
+}
+
+impl Default for PublishParams {
+    fn default() -> Self {
+        Self {
+            wait_for_subscriber_s: 30.0,
+            backlog: 900,
+            status_every_s: 5.0,
+        }
+    }
 }
 
 /// What the outbox does while no subscriber matches.

@@ -50,8 +50,8 @@ pub struct MapperParams {
     /// errors of points on one landmark are correlated (the four corners of
     /// a bar share its appearance and sub-pixel phase), so the scatter about
     /// the fit understates the error of the fit by up to √(points per
-    /// landmark), 2 for four-corner landmarks; 2.5 holds the 90 % ellipse
-    /// on the test bridge (2 held 87 % of near-range errors).
+    /// landmark), 2 for four-corner landmarks; the default 2.5 holds the
+    /// 90 % ellipse on the test bridge.
     #[serde(skip)]
     pub sigma_scale: f64,
     /// How fast the camera may turn (1σ, degrees per second) and its centre

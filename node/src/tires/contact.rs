@@ -125,9 +125,8 @@ fn bottom_edge(mask: &Mask, col: usize) -> Option<f32> {
 /// just below the tire. Columns without such a step are left out of the
 /// support point, unless fewer than [`MIN_SNAPPED_COLUMNS`] have one (then
 /// the mask's outline stands as it is): where the face is in shade on a
-/// shaded road the edge is faint, and there the model's outline reaches
-/// 0.5–1.2 px below the tire beside the contact (`t09` camera 7), which
-/// put the support point 0.3 px off along the road and 0.2 px down.
+/// shaded road the edge is faint, and there the model's outline, which
+/// can reach a pixel below the tire beside the contact, is no guide.
 ///
 /// Limit: the step is taken between two rows, so a faint edge spread over
 /// two (rubber in shade on a shaded road, crossed obliquely) can be missed

@@ -30,9 +30,9 @@
 //!   moves out to the nearest tire. A vehicle's near-side tires face the
 //!   camera and are the ones seen best: they do not stay unseen for that
 //!   long while its far side, under the body, is seen. Without this rule a
-//!   line started too near never recovers: on `t09` camera 7 the truck in
-//!   the far lane, whose track began while it passed the near lane's truck,
-//!   lost all its tires for 150 frames.
+//!   line started too near (a far-lane truck whose track began while it
+//!   passed a near-lane truck) never recovers, and the vehicle loses all
+//!   its tires.
 
 /// A tire this far beyond the near line (m, lateral) is on the far side:
 /// half the narrowest track width (1.2 m).

@@ -141,6 +141,8 @@ onnxruntime = "{ort}"
 [zenoh]
 mode = "peer"
 connect = ["tcp/127.0.0.1:{port}"]
+
+[publish]
 wait_for_subscriber_s = 20
 
 [log]
