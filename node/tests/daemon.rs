@@ -387,7 +387,7 @@ fn the_deploy_template_is_a_valid_config() {
     cfg2.zenoh.mode = None;
     cfg2.zenoh.connect.clear();
     assert_eq!(cfg2, defaults);
-    deckwatch_proto::transport::zenoh_config(&cfg.zenoh.link()).unwrap();
+    deckwatch_proto::transport::zenoh_config(&cfg.zenoh).unwrap();
 }
 
 #[test]
