@@ -1,4 +1,4 @@
-//! The tracker's settings.
+//! The tracker's settings, the `[track]` section of the node's config.
 //!
 //! The first five are Deep SORT's, under the paper's names; the rest are
 //! this tracker's additions, each turned off by 0 (or `false`), which
@@ -19,8 +19,11 @@
 //! | `duplicate_iou` | 0.6 | [`super::reconcile::duplicates`]: the smaller of two overlapping boxes |
 //! | `drop_parts` | true | [`super::reconcile::parts`]: a piece of a vehicle boxed better by another |
 
+use serde::{Deserialize, Serialize};
+
 /// Deep SORT's parameters (see the module docs for the table).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DeepSortParams {
     /// Largest cosine distance (0 to 2) between a detection's feature and
     /// a track's gallery that still matches. The thesis's 2 lets every
@@ -74,5 +77,88 @@ impl Default for DeepSortParams {
             duplicate_iou: 0.6,
             drop_parts: true,
         }
+    }
+}
+
+/// A setting out of its range: the key (as in `[track]`) and why.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{key}: {message}")]
+pub struct InvalidParam {
+    pub key: &'static str,
+    pub message: String,
+}
+
+impl DeepSortParams {
+    /// Checks every setting's range; the error names the first bad key.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        let bad = |key, message| Err(InvalidParam { key, message });
+        let unit = |v: f32| v.is_finite() && (0.0..=1.0).contains(&v);
+        let d = self.max_cosine_distance;
+        if !(d.is_finite() && (0.0..=2.0).contains(&d)) {
+            return bad(
+                "max_cosine_distance",
+                format!("{d} is not a cosine distance in [0, 2]"),
+            );
+        }
+        for (key, v) in [
+            ("max_iou_distance", self.max_iou_distance),
+            ("piece_iou", self.piece_iou),
+            ("union_iou", self.union_iou),
+            ("duplicate_iou", self.duplicate_iou),
+        ] {
+            if !unit(v) {
+                return bad(key, format!("{v} is not in [0, 1]"));
+            }
+        }
+        if self.n_init == 0 {
+            return bad("n_init", "must be at least 1".into());
+        }
+        if self.iou_max_age == 0 || self.iou_max_age > self.max_age {
+            return bad(
+                "iou_max_age",
+                format!(
+                    "{} is not in 1..=max_age ({})",
+                    self.iou_max_age, self.max_age
+                ),
+            );
+        }
+        if self.nn_budget == 0 {
+            return bad("nn_budget", "must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_are_valid_and_each_range_names_its_key() {
+        assert_eq!(DeepSortParams::default().validate(), Ok(()));
+        let d = DeepSortParams::default();
+        let key = |p: DeepSortParams| p.validate().map_err(|e| e.key);
+        assert_eq!(
+            key(DeepSortParams {
+                max_cosine_distance: f32::NAN,
+                ..d
+            }),
+            Err("max_cosine_distance")
+        );
+        assert_eq!(
+            key(DeepSortParams {
+                iou_max_age: 11,
+                ..d
+            }),
+            Err("iou_max_age")
+        );
+        assert_eq!(
+            key(DeepSortParams {
+                piece_iou: -0.1,
+                ..d
+            }),
+            Err("piece_iou")
+        );
+        assert_eq!(key(DeepSortParams { n_init: 0, ..d }), Err("n_init"));
     }
 }
