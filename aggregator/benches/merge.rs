@@ -17,8 +17,10 @@
 
 use std::time::Instant;
 
-use deckwatch_aggregator::align::{AlignParams, Aligner, Event};
-use deckwatch_aggregator::merge::{MergeParams, Merger};
+use deckwatch_aggregator::align::AlignParams;
+use deckwatch_aggregator::chain::Chain;
+use deckwatch_aggregator::merge::MergeParams;
+use deckwatch_aggregator::smooth::SmoothParams;
 use deckwatch_proto::message::{
     tires_key, MappingInfo, MappingState, TireObservation, TiresMessage, VehicleObservation,
     WorldPoint,
@@ -132,40 +134,30 @@ fn messages() -> Vec<(String, Vec<u8>)> {
     all
 }
 
-/// One pass: decode, align, merge, finish. Returns (seconds, passages,
-/// fused points).
+/// One pass through the chain (decode, align, merge, smooth, summaries),
+/// then its finish. Returns (seconds, passages, fused points).
 fn run(input: &[(String, Vec<u8>)]) -> (f64, usize, usize) {
     let start = Instant::now();
-    let mut aligner = Aligner::new(AlignParams {
+    let align = AlignParams {
         expected: (0..CAMERAS).map(|c| format!("cam{c:02}")).collect(),
         ..AlignParams::default()
-    });
-    let mut merger = Merger::new(MergeParams::default());
-    let mut passages = Vec::new();
-    let mut released = i64::MIN;
-    let feed = |events: Vec<Event>, merger: &mut Merger, released: &mut i64| {
-        for e in events {
-            if let Event::Message(m) = e {
-                *released = (*released).max(m.gps_ns);
-                merger.push(&m);
-            }
-        }
     };
+    let mut chain = Chain::new(
+        "bench",
+        align,
+        MergeParams::default(),
+        Some(SmoothParams::default()),
+    );
+    let mut passages = Vec::new();
     for (i, (key, bytes)) in input.iter().enumerate() {
-        let m = TiresMessage::decode(key, bytes).unwrap();
-        let arrival = i as i64 * 1_000_000;
-        let ev = aligner.push(m, arrival).unwrap();
-        feed(ev, &mut merger, &mut released);
-        let ev = aligner.poll(arrival);
-        feed(ev, &mut merger, &mut released);
-        passages.extend(merger.poll(released));
+        passages.extend(chain.message(key, bytes, i as i64 * 1_000_000).passages);
     }
-    feed(aligner.finish(), &mut merger, &mut released);
-    passages.extend(merger.finish());
-    let points = passages.iter().map(|p| p.records.len()).sum();
-    let summaries: Vec<_> = passages.iter().map(|p| p.summary("bench")).collect();
-    std::hint::black_box(summaries);
-    (start.elapsed().as_secs_f64(), passages.len(), points)
+    passages.extend(chain.finish().passages);
+    assert_eq!(chain.counts().bad_messages, 0);
+    let points = passages.iter().map(|c| c.passage.records.len()).sum();
+    let n = passages.len();
+    std::hint::black_box(passages);
+    (start.elapsed().as_secs_f64(), n, points)
 }
 
 fn main() {

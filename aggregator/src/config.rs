@@ -251,16 +251,20 @@ impl AggregatorConfig {
             idle_ns: (self.merge.idle_s * 1e9) as i64,
             min_slot_hits: self.merge.min_slot_hits,
             min_passage_ns: (self.merge.min_passage_s * 1e9) as i64,
-            smooth: self.smooth.enabled.then(|| SmoothParams {
-                accel_psd: self.smooth.accel_psd,
-                max_gap_ns: (self.smooth.max_gap_s * 1e9) as i64,
-                gate_chi2: self.smooth.gate_chi2,
-                reset_after: self.smooth.reset_after.max(1),
-                velocity_sigma: self.smooth.velocity_sigma_m_s,
-                rigid: self.smooth.rigid,
-            }),
             systematic_sigma_m: self.merge.systematic_sigma_m,
         }
+    }
+
+    /// The smoothing's settings; `None` with `smooth.enabled` off.
+    pub fn smooth_params(&self) -> Option<SmoothParams> {
+        self.smooth.enabled.then(|| SmoothParams {
+            accel_psd: self.smooth.accel_psd,
+            max_gap_ns: (self.smooth.max_gap_s * 1e9) as i64,
+            gate_chi2: self.smooth.gate_chi2,
+            reset_after: self.smooth.reset_after.max(1),
+            velocity_sigma: self.smooth.velocity_sigma_m_s,
+            rigid: self.smooth.rigid,
+        })
     }
 }
 

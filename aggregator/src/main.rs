@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use deckwatch_aggregator::config::AggregatorConfig;
 use deckwatch_aggregator::daemon;
+use deckwatch_aggregator::pipeline;
 use deckwatch_aggregator::plot::{plot_score, run_name};
 use deckwatch_aggregator::score::{score, ScoreParams};
 use deckwatch_proto::fused::read_fused;
@@ -114,7 +115,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Merge { config, messages } => {
             let cfg = AggregatorConfig::load(&config)?;
             init_logs(&cfg);
-            let r = daemon::merge_file(&cfg, &messages)?;
+            let r = pipeline::merge_file(&cfg, &messages)?;
             println!(
                 "{} messages ({} refused, {} late), {} passages ({} dropped as false detections), {} points, in {}",
                 r.messages,

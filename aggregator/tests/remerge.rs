@@ -13,8 +13,10 @@
 use std::path::PathBuf;
 
 use deckwatch_aggregator::align::{AlignParams, Aligner, Event};
+use deckwatch_aggregator::chain::complete;
 use deckwatch_aggregator::merge::{MergeParams, Merger};
 use deckwatch_aggregator::score::{score, ScoreParams};
+use deckwatch_aggregator::smooth::Smoother;
 use deckwatch_proto::fused::write_fused;
 use deckwatch_proto::message::TiresMessage;
 use deckwatch_proto::truth::read_truth;
@@ -31,10 +33,10 @@ fn remerge_a_kept_run() {
         .collect();
     msgs.sort_by_key(|m| (m.gps_ns, m.camera.clone()));
     let smooth = std::env::var_os("NO_SMOOTH").is_none();
-    let mut merger = Merger::new(MergeParams {
-        smooth: smooth.then(Default::default),
-        ..MergeParams::default()
-    });
+    let params = MergeParams::default();
+    let smoother = Smoother::new(smooth.then(Default::default), params.period_ns);
+    let systematic_sigma_m = params.systematic_sigma_m;
+    let mut merger = Merger::new(params);
     let mut aligner = Aligner::new(AlignParams::default());
     let mut passages = Vec::new();
     for (i, m) in msgs.into_iter().enumerate() {
@@ -49,7 +51,12 @@ fn remerge_a_kept_run() {
             merger.push(&m);
         }
     }
-    passages.extend(merger.finish());
+    passages.extend(
+        merger
+            .finish()
+            .into_iter()
+            .map(|p| complete(p, &smoother, systematic_sigma_m)),
+    );
     let records: Vec<_> = passages.iter().flat_map(|p| p.records.clone()).collect();
     for p in &passages {
         eprintln!("{:?}", p.summary("b"));

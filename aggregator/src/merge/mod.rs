@@ -64,8 +64,6 @@ mod tests;
 
 use std::collections::HashMap;
 
-use crate::smooth::{smooth_passage, SmoothParams};
-
 pub use passage::Passage;
 use vehicle::Vehicle;
 
@@ -90,11 +88,9 @@ pub struct MergeParams {
     /// is dropped as a false detection ([`Merger::take_dropped`]): a truck
     /// at 80 km/h stays about a second in one camera's view.
     pub min_passage_ns: i64,
-    /// Smoothing of completed passages; `None`: the fused points as they
-    /// are.
-    pub smooth: Option<SmoothParams>,
     /// The contact points' systematic error (1σ, m, each axis), added in
-    /// quadrature to every written point's σ: the fused σ shrinks with
+    /// quadrature to every written point's σ after smoothing
+    /// ([`Passage::add_systematic_sigma`]): the fused σ shrinks with
     /// every camera and frame averaged, the cameras' common bias does not
     /// (a mask's reach into the road, `node/README.md`), and a digital twin
     /// weighting by the σ needs them honest.
@@ -110,7 +106,6 @@ impl Default for MergeParams {
             idle_ns: 2_000_000_000,
             min_slot_hits: 3,
             min_passage_ns: 500_000_000,
-            smooth: Some(SmoothParams::default()),
             systematic_sigma_m: SYSTEMATIC_SIGMA_M,
         }
     }
@@ -242,19 +237,7 @@ impl Merger {
             return None;
         }
         v.v = v.passage_velocity();
-        let fused = v.records(&self.params);
-        let (mut records, velocities) = match &self.params.smooth {
-            Some(sp) => {
-                let s = smooth_passage(&fused, v.v, self.params.period_ns, sp);
-                (s.records, s.velocity)
-            }
-            None => (fused, Vec::new()),
-        };
-        let floor = self.params.systematic_sigma_m.powi(2);
-        for r in &mut records {
-            r.sigma_x = (r.sigma_x * r.sigma_x + floor).sqrt();
-            r.sigma_y = (r.sigma_y * r.sigma_y + floor).sqrt();
-        }
+        let records = v.records(&self.params);
         Some(Passage {
             vehicle: v.id,
             class: v.class(),
@@ -262,7 +245,7 @@ impl Merger {
             first_ns,
             last_ns: v.last_ns,
             records,
-            velocities,
+            velocities: Vec::new(),
             cameras: v.cameras.into_iter().collect(),
         })
     }

@@ -86,6 +86,17 @@ impl Passage {
         (!ys.is_empty()).then(|| ys.iter().sum::<f64>() / ys.len() as f64)
     }
 
+    /// Adds the contact points' systematic error `sigma_m` (1σ, m, each
+    /// axis) in quadrature to every record's σ: the last step before the
+    /// records are written ([`super::MergeParams::systematic_sigma_m`]).
+    pub fn add_systematic_sigma(&mut self, sigma_m: f64) {
+        let floor = sigma_m.powi(2);
+        for r in &mut self.records {
+            r.sigma_x = (r.sigma_x * r.sigma_x + floor).sqrt();
+            r.sigma_y = (r.sigma_y * r.sigma_y + floor).sqrt();
+        }
+    }
+
     /// The passage record published on `fused/vehicles`.
     pub fn summary(&self, bridge: &str) -> PassageMessage {
         let entry = self.records.first().map_or(self.first_ns, |r| r.time_ns);

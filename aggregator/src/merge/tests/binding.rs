@@ -7,11 +7,11 @@ use deckwatch_proto::message::PassageMessage;
 use deckwatch_proto::Side;
 
 use super::kit::*;
-use crate::merge::{MergeParams, Merger, INSIDE, NOT_STEADY, TOO_BRIEF};
+use crate::merge::{MergeParams, INSIDE, NOT_STEADY, TOO_BRIEF};
 
 #[test]
 fn two_cameras_one_truck_one_vehicle_fused_on_the_grid() {
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     // Camera a (N) at frame times, camera b (S) 11 ms later; 22 m/s.
     let a = Cam::new("a", Side::N, (0.0, 60.0)).noise(0.02);
     let b = Cam::new("b", Side::S, (0.0, 60.0))
@@ -64,7 +64,7 @@ fn two_cameras_one_truck_one_vehicle_fused_on_the_grid() {
 
 #[test]
 fn trucks_passing_in_opposite_directions_stay_two_vehicles() {
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     for k in 0..90 {
         push_passing(&mut mg, k, &[(4, EAST), (5, WEST)]);
     }
@@ -82,7 +82,7 @@ fn a_track_that_first_shows_another_trucks_tires_follows_its_own() {
     // only by a camera whose track 9 shows the westbound truck's S
     // tires for six frames (seen under the eastbound truck, whose own
     // are still cut by the frame), then the eastbound's own.
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let s2 = Cam::new("s2", Side::S, (0.0, 60.0)).delay(13 * MS);
     for k in 0..90 {
         push_passing(&mut mg, k, &[(5, WEST)]);
@@ -113,7 +113,7 @@ fn a_track_that_first_shows_another_trucks_tires_follows_its_own() {
 
 #[test]
 fn a_track_first_seen_far_off_joins_its_vehicle_across_the_deck() {
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let a = Cam::new("a", Side::N, (0.0, 60.0)).noise(0.02);
     let b = Cam::new("b", Side::S, (0.0, 60.0))
         .delay(11 * MS)
@@ -145,7 +145,7 @@ fn a_camera_that_loses_its_track_and_starts_another_keeps_one_vehicle() {
     // The new track's first 10 frames are 3 m off along X, too far to
     // bind it to the vehicle: it starts one of its own, which becomes
     // the first again once its tires are where the first vehicle's are.
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     for k in 0..120 {
         let track = if k < 60 { 1 } else { 2 };
         if (60..63).contains(&k) {
@@ -172,7 +172,7 @@ fn trucks_close_behind_each_other_stay_two_vehicles() {
     // Two trucks in one lane at one speed, the second's front tires
     // 1.5 m behind the first's rear ones: alike in motion, but their
     // tires are not where each other's are.
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let trucks = [(1, 18.0, 10.0, -1.8), (2, 11.6, 10.0, -1.8)];
     push_frames(&mut mg, Cam::new("n", Side::N, (0.0, 80.0)), 0..60, &trucks);
     assert_eq!(mg.finish().len(), 2);
@@ -182,10 +182,7 @@ fn trucks_close_behind_each_other_stay_two_vehicles() {
 fn a_truck_changing_lanes_in_view_is_one_vehicle_with_every_tire() {
     // Three cameras a side, each over 22 m, a truck at 10 m/s moving
     // 3.6 m across between x 25 and 45 (2–4 s).
-    let mut mg = Merger::new(MergeParams {
-        smooth: None,
-        ..MergeParams::default()
-    });
+    let mut mg = Run::with_smoothing(MergeParams::default(), None);
     let y_at = |t: f64| {
         if t < 2.0 {
             1.8
@@ -229,7 +226,7 @@ fn a_truck_changing_lanes_in_view_is_one_vehicle_with_every_tire() {
 
 #[test]
 fn a_vehicle_idle_for_long_is_a_completed_passage() {
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let a = Cam::new("a", Side::N, (0.0, 60.0)).noise(0.0);
     push_frames(&mut mg, a, 0..20, &[(1, 10.0, 22.0, -1.8)]);
     assert!(mg.poll(20 * FRAME).is_empty());
@@ -242,7 +239,7 @@ fn a_vehicle_idle_for_long_is_a_completed_passage() {
 
 #[test]
 fn a_vehicle_seen_too_briefly_is_dropped_not_written() {
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     // A truck for 2 s, and a false detection elsewhere for 6 frames
     // (0.17 s, as a track of `t09`'s cam06 while the trucks passed).
     let a = Cam::new("a", Side::N, (0.0, 100.0)).noise(0.0);
@@ -272,7 +269,7 @@ fn a_fragment_inside_a_truck_is_no_vehicle() {
     // truck (2 m behind its front axle, 1.4 m in from its N tires,
     // where none of the truck's tires is): a vehicle of its own by
     // the gates, but within the truck's body.
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let a = Cam::new("a", Side::N, (0.0, 200.0));
     let b = Cam::new("b", Side::N, (0.0, 200.0));
     let c = Cam::new("c", Side::S, (0.0, 200.0)).delay(5 * MS);
@@ -302,7 +299,7 @@ fn a_track_whose_tires_jump_about_is_no_vehicle() {
     // Beside a truck, a track for 2 s whose three "tires" land 1–2 m
     // apart from frame to frame: a velocity of tens of m/s from its
     // first two frames, then every point a slot of its own.
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let (a_n, a_s) = (
         Cam::new("a", Side::N, (0.0, 200.0)).noise(0.0),
         Cam::new("a", Side::S, (0.0, 200.0)).noise(0.0),
@@ -332,7 +329,7 @@ fn a_side_unseen_for_seconds_returns_to_its_slots_while_the_truck_slows() {
         let s = t as f64 * 1e-9;
         10.0 + 6.0 * s - 0.25 * s * s
     };
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let a = Cam::new("a", Side::N, (0.0, 200.0));
     let b = Cam::new("b", Side::S, (0.0, 200.0)).delay(7 * MS);
     for k in 0..200 {
@@ -342,8 +339,8 @@ fn a_side_unseen_for_seconds_returns_to_its_slots_while_the_truck_slows() {
             mg.push(&b.frame(k, &[(7, front(t + 7 * MS), 1e-9, -1.8)]));
         }
     }
-    assert_eq!(mg.vehicles.len(), 1);
-    let slots = &mg.vehicles[0].slots;
+    assert_eq!(mg.merger.vehicles.len(), 1);
+    let slots = &mg.merger.vehicles[0].slots;
     assert_eq!(slots.len(), 6, "one slot per tire");
     let done = mg.finish();
     let m = done[0].summary("b");

@@ -6,7 +6,9 @@ use deckwatch_proto::message::{
 };
 use deckwatch_proto::Side;
 
-use crate::merge::{MergeParams, Merger, Passage};
+use crate::chain::complete;
+use crate::merge::{Dropped, MergeParams, Merger, Passage};
+use crate::smooth::{SmoothParams, Smoother};
 
 pub(super) const MS: i64 = 1_000_000;
 pub(super) const FRAME: i64 = 33_333_333;
@@ -87,6 +89,58 @@ pub(super) fn message(
     m
 }
 
+/// The merge with the stages the chain runs after it
+/// ([`crate::chain::complete`]): smoothing, then the systematic σ floor.
+pub(super) struct Run {
+    pub(super) merger: Merger,
+    smoother: Smoother,
+    systematic_sigma_m: f64,
+}
+
+impl Run {
+    /// The merge of `params`, smoothed with the default settings.
+    pub(super) fn new(params: MergeParams) -> Self {
+        Self::with_smoothing(params, Some(SmoothParams::default()))
+    }
+
+    /// The merge of `params`, smoothed with `smooth` (`None`: not).
+    pub(super) fn with_smoothing(params: MergeParams, smooth: Option<SmoothParams>) -> Self {
+        Self {
+            smoother: Smoother::new(smooth, params.period_ns),
+            systematic_sigma_m: params.systematic_sigma_m,
+            merger: Merger::new(params),
+        }
+    }
+
+    pub(super) fn push(&mut self, msg: &TiresMessage) {
+        self.merger.push(msg);
+    }
+
+    pub(super) fn poll(&mut self, now_ns: i64) -> Vec<Passage> {
+        let done = self.merger.poll(now_ns);
+        self.complete(done)
+    }
+
+    pub(super) fn finish(&mut self) -> Vec<Passage> {
+        let done = self.merger.finish();
+        self.complete(done)
+    }
+
+    pub(super) fn active(&self) -> usize {
+        self.merger.active()
+    }
+
+    pub(super) fn take_dropped(&mut self) -> Vec<Dropped> {
+        self.merger.take_dropped()
+    }
+
+    fn complete(&self, done: Vec<Passage>) -> Vec<Passage> {
+        done.into_iter()
+            .map(|p| complete(p, &self.smoother, self.systematic_sigma_m))
+            .collect()
+    }
+}
+
 /// A truck as [`message`] takes it: (camera track, front X at time 0 (m),
 /// velocity along X (m/s), lane centre Y (m)).
 pub(super) type Truck = (u64, f64, f64, f64);
@@ -138,20 +192,20 @@ impl<'a> Cam<'a> {
 }
 
 /// Camera `cam`'s `frames` of `trucks`, pushed into `mg`.
-pub(super) fn push_frames(
-    mg: &mut Merger,
-    cam: Cam,
-    frames: std::ops::Range<i64>,
-    trucks: &[Truck],
-) {
+pub(super) fn push_frames(mg: &mut Run, cam: Cam, frames: std::ops::Range<i64>, trucks: &[Truck]) {
     for k in frames {
         mg.push(&cam.frame(k, trucks));
     }
 }
 
-/// One truck at 22 m/s seen by camera `a` for 60 frames but `lost`.
-pub(super) fn one_camera_passage(params: MergeParams, lost: std::ops::Range<i64>) -> Passage {
-    let mut mg = Merger::new(params);
+/// One truck at 22 m/s seen by camera `a` for 60 frames but `lost`,
+/// smoothed with `smooth`.
+pub(super) fn one_camera_passage(
+    params: MergeParams,
+    smooth: Option<SmoothParams>,
+    lost: std::ops::Range<i64>,
+) -> Passage {
+    let mut mg = Run::with_smoothing(params, smooth);
     let a = Cam::new("a", Side::N, (0.0, 80.0)).noise(0.02);
     for k in (0..60).filter(|k| !lost.contains(k)) {
         mg.push(&a.frame(k, &[(1, 10.0, 22.0, -1.8)]));
@@ -165,7 +219,7 @@ pub(super) const WEST: (f64, f64, f64) = (55.0, -16.0, 1.8);
 
 /// Frame `k` of [`EAST`] and [`WEST`] passing: camera "n" sees both
 /// (tracks 1, 2), camera "s" the trucks `s_tracks` (track, truck).
-pub(super) fn push_passing(mg: &mut Merger, k: i64, s_tracks: &[(u64, (f64, f64, f64))]) {
+pub(super) fn push_passing(mg: &mut Run, k: i64, s_tracks: &[(u64, (f64, f64, f64))]) {
     let trucks = [(1, EAST.0, EAST.1, EAST.2), (2, WEST.0, WEST.1, WEST.2)];
     mg.push(&Cam::new("n", Side::N, (0.0, 60.0)).frame(k, &trucks));
     let s: Vec<_> = s_tracks

@@ -9,7 +9,7 @@ use deckwatch_proto::Side;
 use super::kit::*;
 use crate::merge::slot::{side_line, Slot, TirePoint};
 use crate::merge::vehicle::Vehicle;
-use crate::merge::{MergeParams, Merger, Passage};
+use crate::merge::{MergeParams, Passage};
 use crate::smooth::SmoothParams;
 
 #[test]
@@ -19,7 +19,7 @@ fn every_written_sigma_carries_the_systematic_floor() {
             systematic_sigma_m,
             ..MergeParams::default()
         };
-        one_camera_passage(params, 0..0).records
+        one_camera_passage(params, Some(SmoothParams::default()), 0..0).records
     };
     let (bare, floored) = (run(0.0), run(0.05));
     assert_eq!(bare.len(), floored.len());
@@ -34,13 +34,8 @@ fn every_written_sigma_carries_the_systematic_floor() {
 #[test]
 fn smoothing_fills_a_camera_gap_and_can_be_turned_off() {
     // Frames 30..33 lost.
-    let run = |smooth: Option<SmoothParams>| {
-        let params = MergeParams {
-            smooth,
-            ..MergeParams::default()
-        };
-        one_camera_passage(params, 30..33)
-    };
+    let run =
+        |smooth: Option<SmoothParams>| one_camera_passage(MergeParams::default(), smooth, 30..33);
     let raw = run(None);
     let smooth = run(Some(SmoothParams::default()));
     let at = |p: &Passage, k: i64| p.records.iter().filter(|r| r.time_ns == k * FRAME).count();
@@ -76,7 +71,7 @@ fn one_camera_alone_finds_the_direction_and_the_tandem_at_80_km_h() {
     // tandem's rear tire (0.74 m a frame) into the slot of the tire
     // ahead of it (1.3 m ahead): the node's tire ids keep them apart.
     // The node lists the rear tire first.
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let s = Cam::new("s", Side::S, (0.0, 80.0));
     for k in 0..40 {
         let mut m = s.frame(k, &[(3, 10.0, 22.2, -1.8)]);
@@ -139,7 +134,7 @@ fn axles_are_spaced_by_simultaneous_sightings_when_the_speed_changes() {
     // carrying each tire's best sighting along the final speed would
     // squeeze the axles together; their differences while both are in
     // view do not.
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     for k in 0..210 {
         let t = k as f64 / 30.0;
         let front = if t <= 3.0 {
@@ -164,7 +159,7 @@ fn a_truck_faster_than_the_slot_gate_per_frame_gets_its_velocity() {
     // (0.8 m) of where it was while the velocity is still unknown: the
     // node's tire id holds it in its slot, so the velocity is found,
     // rather than a new slot at every sighting.
-    let mut mg = Merger::new(MergeParams::default());
+    let mut mg = Run::new(MergeParams::default());
     let n = Cam::new("n", Side::N, (0.0, 80.0));
     push_frames(&mut mg, n, 0..40, &[(1, 10.0, 27.8, -1.8)]);
     let p = mg.finish().remove(0);
@@ -261,11 +256,7 @@ fn a_slot_holding_two_tires_in_turn_is_cut_into_the_nodes_tires() {
         last_ns: 119 * FRAME,
         anchor: None,
     };
-    let params = MergeParams {
-        smooth: None,
-        ..MergeParams::default()
-    };
-    let records = vehicle.records(&params);
+    let records = vehicle.records(&MergeParams::default());
     let axles: BTreeSet<u32> = records.iter().map(|r| r.axle).collect();
     assert_eq!(axles, BTreeSet::from([0, 1, 2]));
     for r in &records {

@@ -1,0 +1,166 @@
+//! The processing chain, the same live and offline: camera messages
+//! decoded and validated, aligned by event time ([`crate::align`]),
+//! merged into vehicles ([`crate::merge`]), each completed passage
+//! smoothed ([`crate::smooth`]) and given the systematic σ floor, and
+//! summarised. What comes out ([`Output`]) is for the sinks
+//! ([`crate::sink`]) to write and publish.
+//!
+//! Pure: bytes and arrival times in, passages out; it logs, and reads no
+//! clock and does no I/O.
+
+use deckwatch_proto::message::{PassageMessage, TiresMessage};
+
+use crate::align::{AlignParams, Aligner, Event};
+use crate::merge::{Dropped, MergeParams, Merger, Passage};
+use crate::smooth::{SmoothParams, Smoother};
+
+/// A completed passage as the sinks take it: its records (fused,
+/// smoothed, σ floored) and its summary record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Completed {
+    pub passage: Passage,
+    pub summary: PassageMessage,
+}
+
+/// What one step of the chain gave, in order: the vehicles dropped as
+/// false detections, then the completed passages.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Output {
+    pub dropped: Vec<Dropped>,
+    pub passages: Vec<Completed>,
+}
+
+/// The chain's counts so far.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Counts {
+    /// Messages in, refused (not a message, another major version) or not.
+    pub messages: u64,
+    pub bad_messages: u64,
+    /// Messages later than the alignment allows, dropped.
+    pub late_messages: u64,
+    pub passages: u64,
+    /// Vehicles dropped as false detections.
+    pub dropped: u64,
+    /// Fused points in the passages.
+    pub records: u64,
+}
+
+/// The merge's completed passages through the stages after it: smoothed,
+/// then the systematic σ floor added.
+pub fn complete(p: Passage, smoother: &Smoother, systematic_sigma_m: f64) -> Passage {
+    let mut p = smoother.passage(p);
+    p.add_systematic_sigma(systematic_sigma_m);
+    p
+}
+
+/// Align → merge → smooth, one message at a time.
+#[derive(Debug)]
+pub struct Chain {
+    bridge: String,
+    aligner: Aligner,
+    merger: Merger,
+    smoother: Smoother,
+    systematic_sigma_m: f64,
+    /// The newest GPS time released to the merge.
+    released_ns: i64,
+    counts: Counts,
+}
+
+impl Chain {
+    /// The chain of bridge `bridge` (named in the summaries); `smooth`
+    /// `None`: passages unsmoothed.
+    pub fn new(
+        bridge: &str,
+        align: AlignParams,
+        merge: MergeParams,
+        smooth: Option<SmoothParams>,
+    ) -> Self {
+        Self {
+            bridge: bridge.into(),
+            aligner: Aligner::new(align),
+            smoother: Smoother::new(smooth, merge.period_ns),
+            systematic_sigma_m: merge.systematic_sigma_m,
+            merger: Merger::new(merge),
+            released_ns: i64::MIN,
+            counts: Counts::default(),
+        }
+    }
+
+    pub fn counts(&self) -> &Counts {
+        &self.counts
+    }
+
+    /// One message as it arrived on `key` (`arrived_ns` on the run's
+    /// clock): decoded, aligned, merged; then what the clock releases.
+    /// Bytes that are not a message, or a message too late, are counted
+    /// and logged, never fatal.
+    pub fn message(&mut self, key: &str, bytes: &[u8], arrived_ns: i64) -> Output {
+        self.counts.messages += 1;
+        match TiresMessage::decode(key, bytes) {
+            Ok(m) => match self.aligner.push(m, arrived_ns) {
+                Ok(ev) => self.handle(ev),
+                Err(late) => {
+                    self.counts.late_messages += 1;
+                    tracing::warn!(camera = %late.camera, frame = late.frame, "late message dropped");
+                }
+            },
+            Err(e) => {
+                self.counts.bad_messages += 1;
+                tracing::warn!(error = %e, "message refused");
+            }
+        }
+        self.poll(arrived_ns)
+    }
+
+    /// What the clock `now_ns` releases: the passages of vehicles gone.
+    pub fn poll(&mut self, now_ns: i64) -> Output {
+        let ev = self.aligner.poll(now_ns);
+        self.handle(ev);
+        let done = self.merger.poll(self.released_ns);
+        self.output(done)
+    }
+
+    /// Everything still buffered, released (at the end of the input).
+    pub fn finish(&mut self) -> Output {
+        let ev = self.aligner.finish();
+        self.handle(ev);
+        let done = self.merger.finish();
+        self.output(done)
+    }
+
+    fn handle(&mut self, events: Vec<Event>) {
+        for e in events {
+            match e {
+                Event::Message(m) => {
+                    self.released_ns = self.released_ns.max(m.gps_ns);
+                    self.merger.push(&m);
+                }
+                Event::CameraDown { camera } => {
+                    tracing::warn!(camera = %camera, "camera silent: marked down")
+                }
+                Event::CameraUp { camera } => tracing::info!(camera = %camera, "camera back"),
+            }
+        }
+    }
+
+    /// The merge's completed passages `done` through the later stages,
+    /// with the vehicles dropped meanwhile.
+    fn output(&mut self, done: Vec<Passage>) -> Output {
+        let dropped = self.merger.take_dropped();
+        self.counts.dropped += dropped.len() as u64;
+        let passages: Vec<Completed> = done
+            .into_iter()
+            .map(|p| {
+                let passage = complete(p, &self.smoother, self.systematic_sigma_m);
+                let summary = passage.summary(&self.bridge);
+                Completed { passage, summary }
+            })
+            .collect();
+        self.counts.passages += passages.len() as u64;
+        self.counts.records += passages
+            .iter()
+            .map(|c| c.passage.records.len() as u64)
+            .sum::<u64>();
+        Output { dropped, passages }
+    }
+}
