@@ -10,11 +10,11 @@ use super::slot::{side_line, Slot, TirePoint, SLOT_SPEED_TOLERANCE};
 use super::vehicle::Vehicle;
 use super::MergeParams;
 
-/// Tires further apart than this along the vehicle are on different axles
-/// (the closest axles of a tandem are about 1.3 m apart).
 /// A passage's observations by (axle, side) and grid bin.
 pub(super) type AxleBins = BTreeMap<(u32, Side), BTreeMap<i64, Vec<TirePoint>>>;
 
+/// Tires further apart than this (m) along the vehicle are on different
+/// axles (the closest axles of a tandem are about 1.3 m apart).
 pub(super) const AXLE_GAP_M: f64 = 0.7;
 
 /// How far off its side's line of tires a slot may be (m).

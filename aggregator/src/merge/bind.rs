@@ -11,12 +11,16 @@ use super::slot::{tire_tag, TirePoint};
 use super::vehicle::Vehicle;
 use super::Merger;
 
-/// The lateral distance between a vehicle's N and S tires of one axle.
+/// The lateral distance (m) between a vehicle's N and S tires of one
+/// axle: how a tire seen from the other shoulder is matched.
 pub(super) const TRACK_WIDTH_M: std::ops::RangeInclusive<f64> = 1.2..=3.0;
 
 /// A vehicle's body, for [`Vehicle::covers`]: its slots seen at least
 /// this often, grown by [`BODY_MARGIN_M`] along and across.
 pub(super) const BODY_MIN_HITS: usize = 10;
+
+/// How far (m) a vehicle's body reaches beyond its slots, along and
+/// across: a tire's contact point is not the vehicle's edge.
 pub(super) const BODY_MARGIN_M: f64 = 0.5;
 
 /// A tire of a camera track: (node tire id, side, the observation).

@@ -92,8 +92,8 @@ pub struct MergeParams {
     /// quadrature to every written point's σ after smoothing
     /// ([`Passage::add_systematic_sigma`]): the fused σ shrinks with
     /// every camera and frame averaged, the cameras' common bias does not
-    /// (a mask's reach into the road, `node/README.md`), and a digital twin
-    /// weighting by the σ needs them honest.
+    /// (a mask's reach into the road), and a digital twin weighting by the
+    /// σ needs them honest. Default [`SYSTEMATIC_SIGMA_M`].
     pub systematic_sigma_m: f64,
 }
 
@@ -128,17 +128,14 @@ pub struct Dropped {
 pub const TOO_BRIEF: &str = "seen too briefly to be a vehicle";
 
 /// [`Dropped::reason`]: no tire of it was followed for
-/// [`SLOT_SPEED_MIN_POINTS`] observations over [`SLOT_SPEED_SPAN_NS`] (its
-/// points jump about: on `t02`, a track of cam07 whose tires moved 1.4 m
-/// from one frame to the next gave a "vehicle" of 43 m/s, every later
-/// point a slot of its own and 56 axles).
+/// [`SLOT_SPEED_MIN_POINTS`] observations over [`SLOT_SPEED_SPAN_NS`]: its
+/// points jump about, so its velocity and axles mean nothing.
 pub const NOT_STEADY: &str = "no tire followed steadily";
 
 /// [`Dropped::reason`]: most of its points lay within the body of another,
 /// larger vehicle ([`Vehicle::inside_another`]):
 /// vehicles do not overlap, so it was a fragment of that one its tires
-/// did not match (on `t09`'s middle pairs, a track of 0.5 s while the
-/// trucks passed).
+/// did not match.
 pub const INSIDE: &str = "inside another vehicle";
 
 /// The merge. See the module docs.

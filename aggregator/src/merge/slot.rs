@@ -55,6 +55,9 @@ pub(super) const SLOT_SPEED_TOLERANCE: f64 = 1.5;
 /// A slot's own velocity is measured over at least this many observations
 /// spanning at least [`SLOT_SPEED_SPAN_NS`].
 pub(super) const SLOT_SPEED_MIN_POINTS: usize = 10;
+
+/// The shortest span (ns) over which a slot's own velocity is measured:
+/// a few frames' noise is not a velocity.
 pub(super) const SLOT_SPEED_SPAN_NS: i64 = 300_000_000;
 
 impl Slot {

@@ -152,8 +152,7 @@ impl Vehicle {
     /// slots' own velocities ([`Slot::velocity`]) weighted by their hits;
     /// the running estimate if no slot has one. (The running estimate
     /// forgets within a second, and a vehicle's last sightings are often
-    /// far off: at the end of `t09`'s westbound truck it read 2.5 m/s
-    /// for 4.4.)
+    /// far off.)
     pub(super) fn passage_velocity(&self) -> [f64; 2] {
         let mut vs: Vec<([f64; 2], usize)> = self
             .slots

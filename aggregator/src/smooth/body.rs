@@ -24,9 +24,9 @@ pub(super) const AXLE_SHARE_TOLERANCE_M: f64 = 0.3;
 /// An axle's N and S tires lie on one line across the body (the axle), so
 /// they share their offset along it: the weighted mean of both sides'
 /// points. Each side is seen by its own shoulder's cameras, whose contact
-/// points are off along the deck in different ways (`node/README.md`), so
-/// the shared offset also cancels much of what the two sides' fits each
-/// keep.
+/// points are off along the deck in different ways, so the shared offset
+/// also cancels much of what the two sides' fits each keep
+/// (`docs/aggregator.md`).
 /// `sum` and `weight` are the offset fit's weighted sums per tire and
 /// axis; `offset` has each tire's own fit and gets the shared ones.
 pub(super) fn share_axles(

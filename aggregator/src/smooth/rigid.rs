@@ -335,10 +335,9 @@ pub(super) const MOTION_TOLERANCE_M: f64 = 1.0;
 /// `v`, where the series is at the point's time; the point is kept within
 /// [`MOTION_TOLERANCE_M`] or 4σ (per axis) of the predictions' median.
 /// A filter run forward takes a run of wrong points at a series' start for
-/// its initial state (at 40 m, a node's tire id passing from one axle to
-/// the next put the reference of `t09`'s westbound truck 3.8 m off for
-/// 0.6 s); the median of the window, most of it right, does not. Braking
-/// at 2 m/s² moves the median about 0.6 m.
+/// its initial state; the median of the window, most of it right, does
+/// not (`docs/aggregator.md`). Braking at 2 m/s² moves the median about
+/// 0.6 m.
 pub(super) fn consistent_with_motion(points: &[Point], v: [f64; 2]) -> Vec<bool> {
     points
         .iter()
