@@ -31,7 +31,8 @@ use super::appearance::cosine_distance;
 use super::kalman::{corners, xyah, Gaussian, Measurement};
 use super::matching::{self, min_cost_matching, Assignment};
 use super::{pieces, reconcile, recovery};
-use crate::detect::yolo::{BoxXyxy, Detection};
+use crate::detect::yolo::Detection;
+use crate::image::BoxXyxy;
 
 pub use super::params::DeepSortParams;
 

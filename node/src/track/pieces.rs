@@ -17,7 +17,7 @@
 //! tracks' boxes for two vehicles.
 
 use super::deepsort::{Track, TrackInput};
-use crate::detect::yolo::BoxXyxy;
+use crate::image::BoxXyxy;
 
 /// The detections (of `dets`) that are wholes of one of the `confirmed`
 /// tracks and one of the `tentative` ones (indices into `tracks`):

@@ -185,7 +185,7 @@ impl Track {
 
 #[cfg(test)]
 mod tests {
-    use crate::detect::yolo::BoxXyxy;
+    use crate::image::BoxXyxy;
     use crate::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
     use crate::track::testing::{confirmed, det};
 

@@ -1,7 +1,7 @@
 //! Test helpers shared by the tracker's modules.
 
 use super::deepsort::{DeepSort, TrackInput, TrackState};
-use crate::detect::yolo::BoxXyxy;
+use crate::image::BoxXyxy;
 
 /// A 120 × 60 box at `(x, y)` of colour `colour` (one of 4, one-hot
 /// feature), class `colour % 3`, score 0.9.

@@ -8,7 +8,7 @@
 //! starts a second track on the vehicle. The larger, not the better
 //! scored: the piece may score a little higher than the whole.
 
-use crate::detect::yolo::{greedy_nms, BoxXyxy};
+use crate::image::{greedy_nms, BoxXyxy};
 use crate::track::deepsort::TrackInput;
 
 /// `kept` (indices into `dets`) less the duplicates, ascending.

@@ -21,7 +21,7 @@ pub mod unions;
 
 use super::deepsort::TrackInput;
 use super::params::DeepSortParams;
-use crate::detect::yolo::BoxXyxy;
+use crate::image::BoxXyxy;
 
 /// The detections the tracker takes (indices, ascending), given the
 /// `tracked` boxes (confirmed tracks' predicted boxes) and the `lost`

@@ -10,7 +10,7 @@
 //! Why: a vehicle cut by the frame's edge is boxed whole and in halves,
 //! or in two halves, and each half would start a second track on it.
 
-use crate::detect::yolo::BoxXyxy;
+use crate::image::BoxXyxy;
 use crate::track::deepsort::TrackInput;
 
 /// Of the detections `cands` (indices into `dets`), the parts (see the

@@ -10,7 +10,7 @@
 //! Why: the detector sometimes boxes two vehicles together besides each
 //! alone; the union box would take one of their tracks or start a third.
 
-use crate::detect::yolo::BoxXyxy;
+use crate::image::BoxXyxy;
 use crate::track::deepsort::TrackInput;
 
 /// Whether detection `d` of `dets` is a union (see the module docs) of
