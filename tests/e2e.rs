@@ -332,7 +332,7 @@ fn t09_on_the_middle_pairs_meets_the_end_to_end_bars() {
 }
 
 // Not met yet: each shoulder's cameras put `t13`'s truck 10–16 cm off
-// along the deck, in opposite senses (see node/README.md), so these run
+// along the deck, in opposite senses (see docs/node.md), so these run
 // on demand.
 
 /// `t13`'s truck changes from the N lane to the S lane at mid-bridge, in

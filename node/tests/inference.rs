@@ -16,8 +16,8 @@ use sha2::{Digest, Sha256};
 
 use deckwatch_node::detect::onnx::{Runtime, YoloModel};
 use deckwatch_node::detect::yolo::{DecodeParams, Detection, Task};
-use deckwatch_node::image::{BoxXyxy, Region, Rgb};
 use deckwatch_node::detect::DetectError;
+use deckwatch_node::image::{BoxXyxy, Region, Rgb};
 use deckwatch_sim::record::render_frame;
 use deckwatch_sim::render::{Look, Renderer};
 use deckwatch_sim::scenario::Scenario;

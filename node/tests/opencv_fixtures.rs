@@ -11,8 +11,8 @@ use serde_json::Value;
 
 use deckwatch_node::deck::homography::{fit, from_four, FitOptions};
 use deckwatch_node::deck::lk::{track, LkParams, PointTemplate};
-use deckwatch_node::image::Gray;
 use deckwatch_node::deck::undistort::undistort_pixel;
+use deckwatch_node::image::Gray;
 use deckwatch_proto::{Distortion, Intrinsics};
 
 fn fixture(name: &str) -> PathBuf {

@@ -8,9 +8,9 @@ mod common;
 
 use common::{percentile, DecodedStream};
 use deckwatch_node::deck::mapping::{DeckMapper, MapperParams};
-use deckwatch_proto::message::MappingState;
-use deckwatch_node::image::{rgb_to_gray, Gray};
 use deckwatch_node::deck::tracker::LandmarkState;
+use deckwatch_node::image::{rgb_to_gray, Gray};
+use deckwatch_proto::message::MappingState;
 use deckwatch_sim::bridge::CAMERA_COUNT;
 use deckwatch_sim::math::v3;
 use deckwatch_sim::mesh::decode_id;

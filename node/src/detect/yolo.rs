@@ -16,7 +16,7 @@
 
 use std::fmt;
 
-pub use crate::image::{greedy_nms, BoxXyxy, Mask, Region, Rgb};
+use crate::image::{greedy_nms, BoxXyxy, Mask, Region, Rgb};
 
 /// What a YOLOv8 model predicts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
