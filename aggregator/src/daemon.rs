@@ -83,12 +83,12 @@ pub async fn run(
         .await
         .map_err(|e| anyhow!("closing the Zenoh session: {e}"))?;
     tracing::info!(
-        messages = report.messages,
-        bad = report.bad_messages,
-        late = report.late_messages,
-        passages = report.passages,
-        dropped = report.dropped,
-        records = report.records,
+        messages = report.counts.messages,
+        bad = report.counts.bad_messages,
+        late = report.counts.late_messages,
+        passages = report.counts.passages,
+        dropped = report.counts.dropped,
+        records = report.counts.records,
         "done"
     );
     Ok(report)

@@ -115,7 +115,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Merge { config, messages } => {
             let cfg = AggregatorConfig::load(&config)?;
             init_logs(&cfg);
-            let r = pipeline::merge_file(&cfg, &messages)?;
+            let r = pipeline::merge_file(&cfg, &messages)?.counts;
             println!(
                 "{} messages ({} refused, {} late), {} passages ({} dropped as false detections), {} points, in {}",
                 r.messages,

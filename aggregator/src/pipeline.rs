@@ -6,20 +6,15 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
-use crate::chain::{Chain, Output};
+use crate::chain::{Chain, Counts, Output};
 use crate::config::AggregatorConfig;
 use crate::sink::{Files, Publisher, Recorder};
 
 /// What a run did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Report {
-    pub messages: u64,
-    pub bad_messages: u64,
-    pub late_messages: u64,
-    pub passages: u64,
-    /// Vehicles dropped as false detections (seen too briefly).
-    pub dropped: u64,
-    pub records: u64,
+    /// The chain's counts.
+    pub counts: Counts,
     /// Fused messages published (points parts and passage records).
     pub published: u64,
 }
@@ -88,14 +83,8 @@ impl Pipeline {
     }
 
     pub fn report(&self) -> Report {
-        let c = self.chain.counts();
         Report {
-            messages: c.messages,
-            bad_messages: c.bad_messages,
-            late_messages: c.late_messages,
-            passages: c.passages,
-            dropped: c.dropped,
-            records: c.records,
+            counts: self.chain.counts().clone(),
             published: self.publisher.as_ref().map_or(0, Publisher::published),
         }
     }
