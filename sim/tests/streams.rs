@@ -15,26 +15,11 @@ use openh264::nal_units;
 
 use deckwatch_proto::stream::{read_pts, RecordedStream};
 use deckwatch_proto::truth::{read_pixel_truth, read_truth, read_twelve};
-use deckwatch_sim::record::{render_frame, render_job, RenderJob};
+use deckwatch_sim::record::{render_frame, render_job};
 use deckwatch_sim::render::{Look, Renderer};
 use deckwatch_sim::scenario::Scenario;
 use deckwatch_sim::scene::{Rig, DEFAULT_SWAY_DEG};
-
-fn job(out: &Path, cameras: Vec<u32>, threads: usize) -> RenderJob {
-    RenderJob {
-        scenario: Scenario::preset("t07").unwrap(),
-        cameras,
-        seed: 1,
-        sway_deg: DEFAULT_SWAY_DEG,
-        width: 1280,
-        height: 720,
-        look: Look::default(),
-        out: out.to_path_buf(),
-        png_every: 0,
-        bitrate_bps: 8_000_000,
-        threads,
-    }
-}
+use deckwatch_testkit::default_job;
 
 fn decode_all(path: &Path) -> Vec<Vec<u8>> {
     let bytes = fs::read(path).unwrap();
@@ -55,8 +40,8 @@ fn decode_all(path: &Path) -> Vec<Vec<u8>> {
 fn t07_camera_4_renders_byte_identically_twice() {
     let a = tempfile::tempdir().unwrap();
     let b = tempfile::tempdir().unwrap();
-    render_job(&job(a.path(), vec![4], 1), &|| {}).unwrap();
-    render_job(&job(b.path(), vec![4], 2), &|| {}).unwrap();
+    render_job(&default_job("t07", vec![4], a.path(), 1), &|| {}).unwrap();
+    render_job(&default_job("t07", vec![4], b.path(), 2), &|| {}).unwrap();
     let (fa, fb) = (tree(a.path(), &[]), tree(b.path(), &[]));
     assert!(fa.iter().any(|(n, _)| n.ends_with("video.h264")));
     assert_eq!(fa.len(), fb.len());
@@ -69,7 +54,7 @@ fn t07_camera_4_renders_byte_identically_twice() {
 #[test]
 fn rendered_stream_is_a_valid_recorded_stream_with_consistent_truth() {
     let dir = tempfile::tempdir().unwrap();
-    render_job(&job(dir.path(), vec![4, 6], 2), &|| {}).unwrap();
+    render_job(&default_job("t07", vec![4, 6], dir.path(), 2), &|| {}).unwrap();
     let n = Scenario::preset("t07").unwrap().frame_count();
     for cam in ["cam04", "cam06"] {
         let s = RecordedStream::open(&dir.path().join(cam)).unwrap();

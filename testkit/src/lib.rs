@@ -207,7 +207,7 @@ impl Drop for KillOnDrop {
 
 /// The job `deckwatch-sim render` runs with its defaults: seed 1, default
 /// sway, 1280×720, the default look, 8 Mbit/s, no PNGs.
-fn job(scenario: &str, cameras: Vec<u32>, out: &Path, threads: usize) -> RenderJob {
+pub fn default_job(scenario: &str, cameras: Vec<u32>, out: &Path, threads: usize) -> RenderJob {
     RenderJob {
         scenario: Scenario::preset(scenario).unwrap_or_else(|| panic!("no preset {scenario:?}")),
         cameras,
@@ -226,7 +226,7 @@ fn job(scenario: &str, cameras: Vec<u32>, out: &Path, threads: usize) -> RenderJ
 /// Renders camera `camera` of preset `scenario` as a recorded stream
 /// (video, index, camera config) directly into `dir`; no truth tables.
 pub fn render_stream(scenario: &str, camera: u32, dir: &Path) {
-    let job = job(scenario, vec![camera], dir, 1);
+    let job = default_job(scenario, vec![camera], dir, 1);
     render_camera(&job, camera, dir, &|| {})
         .unwrap_or_else(|e| panic!("rendering {scenario} camera {camera}: {e:#}"));
 }
@@ -235,7 +235,7 @@ pub fn render_stream(scenario: &str, camera: u32, dir: &Path) {
 /// render` does: `truth.csv` (and the 12-column tables) in `out`, each
 /// camera's stream in `out/camNN/`; two cameras at a time.
 pub fn render_scenario(scenario: &str, cameras: &[u32], out: &Path) {
-    let job = job(scenario, cameras.to_vec(), out, 2);
+    let job = default_job(scenario, cameras.to_vec(), out, 2);
     render_job(&job, &|| {})
         .unwrap_or_else(|e| panic!("rendering {scenario} on {cameras:?}: {e:#}"));
 }
