@@ -22,7 +22,7 @@ use deckwatch_proto::message::{StageTimings, TireObservation, TiresMessage, Vehi
 use deckwatch_proto::CameraConfig;
 
 use crate::deck::mapping::{DeckMapper, DeckMapping, MapperParams};
-use crate::detect::onnx::YoloModel;
+use crate::detect::onnx::{ms, YoloModel};
 use crate::detect::yolo::DecodeParams;
 use crate::detect::DetectError;
 use crate::frame::Frame;
@@ -135,10 +135,6 @@ pub struct Perception {
 pub struct Pipeline {
     deck: DeckStage,
     perception: Perception,
-}
-
-fn ms(since: Instant) -> f64 {
-    since.elapsed().as_secs_f64() * 1e3
 }
 
 impl Pipeline {

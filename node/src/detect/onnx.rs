@@ -305,6 +305,7 @@ pub struct Run {
     pub decode_ms: f64,
 }
 
-fn ms(since: Instant) -> f64 {
+/// Milliseconds since `since`: how the stages' timings are taken.
+pub fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }

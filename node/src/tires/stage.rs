@@ -20,7 +20,7 @@ use super::contact::{contact_point_on, ContactPoint, EdgeSnap};
 use super::hidden::contact_on_another;
 use super::track::{TireSighting, TireTracks, VehicleMotion};
 use crate::deck::mapping::DeckMapping;
-use crate::detect::onnx::YoloModel;
+use crate::detect::onnx::{ms, Run, YoloModel};
 use crate::detect::yolo::{DecodeParams, Detection};
 use crate::detect::DetectError;
 use crate::image::{BoxXyxy, Mask, Region, Rgb};
@@ -264,7 +264,7 @@ impl TireStage {
         &mut self,
         img: &Rgb<'_>,
         mapping: &DeckMapping,
-        run: &crate::detect::onnx::Run,
+        run: &Run,
         cell_px: f64,
         travel: (f32, f32),
         t: &mut StageTimings,
@@ -410,8 +410,4 @@ fn cut_by_the_frame(b: &BoxXyxy, (width, height): (usize, usize)) -> bool {
     b.x1 <= FRAME_CUT_PX
         || b.x2 >= width as f32 - FRAME_CUT_PX
         || b.y2 >= height as f32 - FRAME_CUT_PX
-}
-
-fn ms(since: Instant) -> f64 {
-    since.elapsed().as_secs_f64() * 1e3
 }
