@@ -146,7 +146,7 @@ fn run(input: &[(String, Vec<u8>)]) -> (f64, usize, usize) {
         "bench",
         align,
         MergeParams::default(),
-        Some(SmoothParams::default()),
+        SmoothParams::default(),
     );
     let mut passages = Vec::new();
     for (i, (key, bytes)) in input.iter().enumerate() {

@@ -17,18 +17,25 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use deckwatch_proto::message::TiresMessage;
+use serde::{Deserialize, Serialize};
 
-/// Settings of the aligner.
-#[derive(Debug, Clone, PartialEq)]
+/// Settings of the aligner; `[align]` in the config, durations in seconds
+/// there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct AlignParams {
     /// Cameras to wait for from the start (others join when they first
     /// report). A listed camera that never reports is marked down after
-    /// `down_after_ns`.
+    /// `down_after_ns`. In the config: `aggregator.cameras`.
+    #[serde(skip)]
     pub expected: Vec<String>,
     /// How far behind its own newest message a camera's messages may still
-    /// arrive (GPS ns).
+    /// arrive (GPS ns; `lateness_s`).
+    #[serde(rename = "lateness_s", with = "deckwatch_proto::config::seconds")]
     pub lateness_ns: i64,
-    /// A camera silent this long (arrival ns) no longer holds time back.
+    /// A camera silent this long (arrival ns; `down_after_s`) no longer
+    /// holds time back.
+    #[serde(rename = "down_after_s", with = "deckwatch_proto::config::seconds")]
     pub down_after_ns: i64,
 }
 

@@ -67,14 +67,8 @@ pub struct Chain {
 }
 
 impl Chain {
-    /// The chain of bridge `bridge` (named in the summaries); `smooth`
-    /// `None`: passages unsmoothed.
-    pub fn new(
-        bridge: &str,
-        align: AlignParams,
-        merge: MergeParams,
-        smooth: Option<SmoothParams>,
-    ) -> Self {
+    /// The chain of bridge `bridge` (named in the summaries).
+    pub fn new(bridge: &str, align: AlignParams, merge: MergeParams, smooth: SmoothParams) -> Self {
         Self {
             bridge: bridge.into(),
             aligner: Aligner::new(align),

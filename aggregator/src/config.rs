@@ -32,97 +32,6 @@ pub struct AggregatorSection {
     pub record_messages: bool,
 }
 
-/// `[align]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct AlignSection {
-    /// How late (GPS time behind its own newest) a camera's message may be.
-    pub lateness_s: f64,
-    /// A camera silent this long (arrival time) no longer holds time back.
-    pub down_after_s: f64,
-}
-
-impl Default for AlignSection {
-    fn default() -> Self {
-        let a = AlignParams::default();
-        Self {
-            lateness_s: a.lateness_ns as f64 * 1e-9,
-            down_after_s: a.down_after_ns as f64 * 1e-9,
-        }
-    }
-}
-
-/// `[merge]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct MergeSection {
-    pub gate_m: f64,
-    pub slot_gate_m: f64,
-    /// Output period (s); the thesis's cameras ran at 30 fps.
-    pub period_s: f64,
-    /// A vehicle unseen this long has left the bridge.
-    pub idle_s: f64,
-    pub min_slot_hits: usize,
-    /// A vehicle seen for less than this (s) is dropped as a false
-    /// detection ([`MergeParams::min_passage_ns`]).
-    pub min_passage_s: f64,
-    /// The contact points' systematic error (1σ, m), added to every
-    /// written σ ([`MergeParams::systematic_sigma_m`]).
-    pub systematic_sigma_m: f64,
-}
-
-impl Default for MergeSection {
-    fn default() -> Self {
-        let m = MergeParams::default();
-        Self {
-            gate_m: m.gate_m,
-            slot_gate_m: m.slot_gate_m,
-            period_s: m.period_ns as f64 * 1e-9,
-            idle_s: m.idle_ns as f64 * 1e-9,
-            min_slot_hits: m.min_slot_hits,
-            min_passage_s: m.min_passage_ns as f64 * 1e-9,
-            systematic_sigma_m: m.systematic_sigma_m,
-        }
-    }
-}
-
-/// `[smooth]`: the RTS smoothing of each completed passage
-/// ([`crate::smooth`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SmoothSection {
-    /// Off: the fused points are written as they are.
-    pub enabled: bool,
-    /// The vehicle smoothed as one rigid body (its tires at fixed places
-    /// on it); off: each tire on its own.
-    pub rigid: bool,
-    /// White-acceleration spectral density (m²/s³).
-    pub accel_psd: f64,
-    /// Longer gaps in a tire's points are not bridged (s).
-    pub max_gap_s: f64,
-    /// Outlier gate on the innovation's squared Mahalanobis distance.
-    pub gate_chi2: f64,
-    /// This many outliers in a row restart the filter.
-    pub reset_after: usize,
-    /// 1σ of the initial velocity about the vehicle's mean (m/s).
-    pub velocity_sigma_m_s: f64,
-}
-
-impl Default for SmoothSection {
-    fn default() -> Self {
-        let p = SmoothParams::default();
-        Self {
-            enabled: true,
-            rigid: p.rigid,
-            accel_psd: p.accel_psd,
-            max_gap_s: p.max_gap_ns as f64 * 1e-9,
-            gate_chi2: p.gate_chi2,
-            reset_after: p.reset_after,
-            velocity_sigma_m_s: p.velocity_sigma,
-        }
-    }
-}
-
 /// `[log]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -147,11 +56,11 @@ impl Default for LogSection {
 pub struct AggregatorConfig {
     pub aggregator: AggregatorSection,
     #[serde(default)]
-    pub align: AlignSection,
+    pub align: AlignParams,
     #[serde(default)]
-    pub merge: MergeSection,
+    pub merge: MergeParams,
     #[serde(default)]
-    pub smooth: SmoothSection,
+    pub smooth: SmoothParams,
     #[serde(default)]
     pub zenoh: Link,
     #[serde(default)]
@@ -200,28 +109,25 @@ impl AggregatorConfig {
             deckwatch_proto::config::check_id(path, "aggregator.cameras", c)?;
         }
         for (key, v) in [
-            ("align.lateness_s", self.align.lateness_s),
-            ("align.down_after_s", self.align.down_after_s),
             ("merge.gate_m", self.merge.gate_m),
             ("merge.slot_gate_m", self.merge.slot_gate_m),
-            ("merge.period_s", self.merge.period_s),
-            ("merge.idle_s", self.merge.idle_s),
-            ("merge.min_passage_s", self.merge.min_passage_s),
             ("merge.systematic_sigma_m", self.merge.systematic_sigma_m),
             ("smooth.accel_psd", self.smooth.accel_psd),
-            ("smooth.max_gap_s", self.smooth.max_gap_s),
             ("smooth.gate_chi2", self.smooth.gate_chi2),
-            ("smooth.velocity_sigma_m_s", self.smooth.velocity_sigma_m_s),
+            ("smooth.velocity_sigma_m_s", self.smooth.velocity_sigma),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(key, format!("{v} is not a non-negative number"));
             }
         }
-        if self.merge.period_s < 1e-3 {
+        if self.merge.period_ns < 1_000_000 {
             return bad(
                 "merge.period_s",
-                format!("{} s is too short", self.merge.period_s),
+                format!("{} s is too short", self.merge.period_ns as f64 * 1e-9),
             );
+        }
+        if self.smooth.reset_after == 0 {
+            return bad("smooth.reset_after", "must be at least 1".into());
         }
         if let Some(p) = &self.zenoh.config {
             if !p.is_file() {
@@ -235,36 +141,13 @@ impl AggregatorConfig {
         })
     }
 
+    /// The aligner's settings: `[align]` with the cameras of
+    /// `aggregator.cameras`.
     pub fn align_params(&self) -> AlignParams {
         AlignParams {
             expected: self.aggregator.cameras.clone(),
-            lateness_ns: (self.align.lateness_s * 1e9) as i64,
-            down_after_ns: (self.align.down_after_s * 1e9) as i64,
+            ..self.align.clone()
         }
-    }
-
-    pub fn merge_params(&self) -> MergeParams {
-        MergeParams {
-            gate_m: self.merge.gate_m,
-            slot_gate_m: self.merge.slot_gate_m,
-            period_ns: (self.merge.period_s * 1e9).round() as i64,
-            idle_ns: (self.merge.idle_s * 1e9) as i64,
-            min_slot_hits: self.merge.min_slot_hits,
-            min_passage_ns: (self.merge.min_passage_s * 1e9) as i64,
-            systematic_sigma_m: self.merge.systematic_sigma_m,
-        }
-    }
-
-    /// The smoothing's settings; `None` with `smooth.enabled` off.
-    pub fn smooth_params(&self) -> Option<SmoothParams> {
-        self.smooth.enabled.then(|| SmoothParams {
-            accel_psd: self.smooth.accel_psd,
-            max_gap_ns: (self.smooth.max_gap_s * 1e9) as i64,
-            gate_chi2: self.smooth.gate_chi2,
-            reset_after: self.smooth.reset_after.max(1),
-            velocity_sigma: self.smooth.velocity_sigma_m_s,
-            rigid: self.smooth.rigid,
-        })
     }
 }
 
@@ -277,7 +160,7 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/aggregator.toml");
         let text = std::fs::read_to_string(&path).expect("template");
         let c = AggregatorConfig::from_toml(&text, &path).expect("valid");
-        assert_eq!(c.merge_params(), MergeParams::default());
+        assert_eq!(c.merge, MergeParams::default());
         assert_eq!(c.aggregator.cameras.len(), 4);
     }
 
@@ -287,7 +170,7 @@ mod tests {
         let c = AggregatorConfig::from_toml("[aggregator]\nbridge = \"b1\"\nout = \"out\"\n", p)
             .expect("valid");
         assert_eq!(c.aggregator.out, Path::new("/etc/deckwatch/out"));
-        assert_eq!(c.merge_params(), MergeParams::default());
+        assert_eq!(c.merge, MergeParams::default());
         let e = AggregatorConfig::from_toml(
             "[aggregator]\nbridge = \"b1\"\nout = \"o\"\n[merge]\ngate_m = nan\n",
             p,
@@ -298,5 +181,41 @@ mod tests {
             AggregatorConfig::from_toml("[aggregator]\nbridge = \"b1\"\nout = \"o\"\nfoo = 1\n", p)
                 .expect_err("unknown key");
         assert!(e.to_string().contains("foo"), "{e}");
+    }
+
+    #[test]
+    fn durations_are_read_in_seconds_and_a_negative_one_is_refused_where_it_stands() {
+        let p = Path::new("a.toml");
+        let head = "[aggregator]\nbridge = \"b1\"\nout = \"o\"\n";
+        let c = AggregatorConfig::from_toml(
+            &format!("{head}[align]\nlateness_s = 60\n[merge]\nperiod_s = 0.0333333333\nidle_s = 2.5\n[smooth]\nmax_gap_s = 0.25\nenabled = false\n"),
+            p,
+        )
+        .expect("valid");
+        assert_eq!(c.align_params().lateness_ns, 60_000_000_000);
+        assert_eq!(c.merge.period_ns, 33_333_333);
+        assert_eq!(c.merge.idle_ns, 2_500_000_000);
+        assert_eq!(c.smooth.max_gap_ns, 250_000_000);
+        assert!(!c.smooth.enabled);
+        // Written back in seconds, and read again the same.
+        let again = AggregatorConfig::from_toml(&c.to_toml(), p).expect("round trip");
+        assert_eq!(
+            (again.merge, again.smooth),
+            (c.merge.clone(), c.smooth.clone())
+        );
+        let e = AggregatorConfig::from_toml(&format!("{head}[merge]\nidle_s = -1\n"), p)
+            .expect_err("negative");
+        assert!(
+            e.to_string().contains("line 5") && e.to_string().contains("seconds"),
+            "{e}"
+        );
+        let e = AggregatorConfig::from_toml(&format!("{head}[smooth]\nreset_after = 0\n"), p)
+            .expect_err("zero");
+        assert_eq!(e.key.as_deref(), Some("smooth.reset_after"));
+        for removed in ["[merge]\nperiod_ns = 1\n", "[smooth]\nvelocity_sigma = 1\n"] {
+            let e = AggregatorConfig::from_toml(&format!("{head}{removed}"), p)
+                .expect_err("the struct's own name is not a key");
+            assert!(e.to_string().contains("unknown field"), "{e}");
+        }
     }
 }

@@ -35,7 +35,7 @@ impl Pipeline {
     /// created empty; `messages.jsonl` too when `record` is set).
     pub fn create(cfg: &AggregatorConfig, record: bool) -> Result<Self> {
         let out = &cfg.aggregator.out;
-        let merge = cfg.merge_params();
+        let merge = cfg.merge.clone();
         let files = Files::create(out, merge.period_ns)?;
         let recorder = if record {
             Some(Recorder::create(out)?)
@@ -47,7 +47,7 @@ impl Pipeline {
                 &cfg.aggregator.bridge,
                 cfg.align_params(),
                 merge,
-                cfg.smooth_params(),
+                cfg.smooth.clone(),
             ),
             files,
             publisher: None,

@@ -16,7 +16,7 @@ use deckwatch_aggregator::align::{AlignParams, Aligner, Event};
 use deckwatch_aggregator::chain::complete;
 use deckwatch_aggregator::merge::{MergeParams, Merger};
 use deckwatch_aggregator::score::{score, ScoreParams};
-use deckwatch_aggregator::smooth::Smoother;
+use deckwatch_aggregator::smooth::{SmoothParams, Smoother};
 use deckwatch_proto::fused::write_fused;
 use deckwatch_proto::message::TiresMessage;
 use deckwatch_proto::truth::read_truth;
@@ -34,7 +34,13 @@ fn remerge_a_kept_run() {
     msgs.sort_by_key(|m| (m.gps_ns, m.camera.clone()));
     let smooth = std::env::var_os("NO_SMOOTH").is_none();
     let params = MergeParams::default();
-    let smoother = Smoother::new(smooth.then(Default::default), params.period_ns);
+    let smoother = Smoother::new(
+        SmoothParams {
+            enabled: smooth,
+            ..Default::default()
+        },
+        params.period_ns,
+    );
     let systematic_sigma_m = params.systematic_sigma_m;
     let mut merger = Merger::new(params);
     let mut aligner = Aligner::new(AlignParams::default());

@@ -86,3 +86,26 @@ pub fn check_id(path: &Path, key: &str, id: &str) -> Result<(), ConfigError> {
         ))
     }
 }
+
+/// Serde adapter for a duration kept in nanoseconds (`i64`) and written in
+/// a config file in seconds (a non-negative number), rounded to the
+/// nearest nanosecond: `#[serde(rename = "idle_s", with =
+/// "deckwatch_proto::config::seconds")] idle_ns: i64`.
+pub mod seconds {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(ns: &i64, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(*ns as f64 * 1e-9)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<i64, D::Error> {
+        let s = f64::deserialize(d)?;
+        // 9.2e9 s is where i64 nanoseconds end (292 years).
+        if !(s.is_finite() && (0.0..9.2e9).contains(&s)) {
+            return Err(serde::de::Error::custom(format!(
+                "{s} is not a duration in seconds (a non-negative number)"
+            )));
+        }
+        Ok((s * 1e9).round() as i64)
+    }
+}

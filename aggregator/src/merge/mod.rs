@@ -64,29 +64,38 @@ mod tests;
 
 use std::collections::HashMap;
 
+use serde::{Deserialize, Serialize};
+
 pub use passage::Passage;
 use vehicle::Vehicle;
 
 /// The default [`MergeParams::systematic_sigma_m`] (m).
 pub const SYSTEMATIC_SIGMA_M: f64 = 0.03;
 
-/// Settings of the merge.
-#[derive(Debug, Clone, PartialEq)]
+/// Settings of the merge; `[merge]` in the config, durations in seconds
+/// there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct MergeParams {
     /// A new camera track joins a vehicle within this mean tire distance.
     pub gate_m: f64,
     /// A tire joins a slot of its vehicle within this distance.
     pub slot_gate_m: f64,
-    /// Output grid period (GPS ns).
+    /// Output grid period (GPS ns; `period_s`); the thesis's cameras ran
+    /// at 30 fps.
+    #[serde(rename = "period_s", with = "deckwatch_proto::config::seconds")]
     pub period_ns: i64,
-    /// A vehicle unseen this long has left.
+    /// A vehicle unseen this long (ns; `idle_s`) has left the bridge.
+    #[serde(rename = "idle_s", with = "deckwatch_proto::config::seconds")]
     pub idle_ns: i64,
     /// Slots seen fewer times than this are dropped from the passage
     /// (false tire detections).
     pub min_slot_hits: usize,
-    /// A vehicle seen for less than this (ns, first to last observation)
-    /// is dropped as a false detection ([`Merger::take_dropped`]): a truck
-    /// at 80 km/h stays about a second in one camera's view.
+    /// A vehicle seen for less than this (ns, first to last observation;
+    /// `min_passage_s`) is dropped as a false detection
+    /// ([`Merger::take_dropped`]): a truck at 80 km/h stays about a second
+    /// in one camera's view.
+    #[serde(rename = "min_passage_s", with = "deckwatch_proto::config::seconds")]
     pub min_passage_ns: i64,
     /// The contact points' systematic error (1σ, m, each axis), added in
     /// quadrature to every written point's σ after smoothing

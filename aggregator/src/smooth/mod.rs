@@ -37,28 +37,36 @@ use std::collections::BTreeMap;
 
 use deckwatch_proto::fused::FusedRecord;
 use deckwatch_proto::Side;
+use serde::{Deserialize, Serialize};
 
 use crate::merge::Passage;
 
 pub use rigid::smooth_rigid;
 pub use rts::{smooth_series, Point, Smoothed};
 
-/// Settings of the smoother.
-#[derive(Debug, Clone, PartialEq)]
+/// Settings of the smoother; `[smooth]` in the config, durations in
+/// seconds there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SmoothParams {
+    /// Off: passages are written as merged, unsmoothed.
+    pub enabled: bool,
     /// Spectral density of the white acceleration (m²/s³): how fast a
     /// vehicle may change speed or heading. 0.5 follows braking at 2 m/s²
     /// and a lane change at 80 km/h within a few centimetres.
     pub accel_psd: f64,
     /// Gaps (without points) up to this long are filled; a longer gap
-    /// splits the series (GPS ns).
+    /// splits the series (GPS ns; `max_gap_s`).
+    #[serde(rename = "max_gap_s", with = "deckwatch_proto::config::seconds")]
     pub max_gap_ns: i64,
     /// Innovations beyond this squared Mahalanobis distance are outliers
     /// (13.8: χ²(2) 99.9 %).
     pub gate_chi2: f64,
-    /// So many outliers in a row restart the filter at the next point.
+    /// So many outliers in a row (at least 1) restart the filter at the
+    /// next point.
     pub reset_after: usize,
     /// 1σ of the initial velocity about the vehicle's mean velocity (m/s).
+    #[serde(rename = "velocity_sigma_m_s")]
     pub velocity_sigma: f64,
     /// Smooth the vehicle as one rigid body ([`smooth_rigid`]) rather
     /// than each tire on its own.
@@ -68,6 +76,7 @@ pub struct SmoothParams {
 impl Default for SmoothParams {
     fn default() -> Self {
         Self {
+            enabled: true,
             accel_psd: 0.5,
             max_gap_ns: 500_000_000,
             gate_chi2: 13.8,
@@ -78,26 +87,36 @@ impl Default for SmoothParams {
     }
 }
 
+impl SmoothParams {
+    /// Smoothing turned off (the other settings their defaults).
+    pub fn off() -> Self {
+        Self {
+            enabled: false,
+            ..Self::default()
+        }
+    }
+}
+
 /// The smoothing stage of the chain: each completed passage's fused
 /// records smoothed along its velocity ([`smooth_passage`]), with the
-/// vehicle's velocity per output time; without settings, passages pass
+/// vehicle's velocity per output time; with smoothing off, passages pass
 /// as they are.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Smoother {
-    params: Option<SmoothParams>,
+    params: SmoothParams,
     /// The output grid's period (GPS ns), the merge's.
     period_ns: i64,
 }
 
 impl Smoother {
-    pub fn new(params: Option<SmoothParams>, period_ns: i64) -> Self {
+    pub fn new(params: SmoothParams, period_ns: i64) -> Self {
         Self { params, period_ns }
     }
 
     /// Passage `p` smoothed: its records and velocities replaced.
     pub fn passage(&self, mut p: Passage) -> Passage {
-        if let Some(sp) = &self.params {
-            let s = smooth_passage(&p.records, p.velocity, self.period_ns, sp);
+        if self.params.enabled {
+            let s = smooth_passage(&p.records, p.velocity, self.period_ns, &self.params);
             p.records = s.records;
             p.velocities = s.velocity;
         }

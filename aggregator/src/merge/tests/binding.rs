@@ -8,6 +8,7 @@ use deckwatch_proto::Side;
 
 use super::kit::*;
 use crate::merge::{MergeParams, INSIDE, NOT_STEADY, TOO_BRIEF};
+use crate::smooth::SmoothParams;
 
 #[test]
 fn two_cameras_one_truck_one_vehicle_fused_on_the_grid() {
@@ -182,7 +183,7 @@ fn trucks_close_behind_each_other_stay_two_vehicles() {
 fn a_truck_changing_lanes_in_view_is_one_vehicle_with_every_tire() {
     // Three cameras a side, each over 22 m, a truck at 10 m/s moving
     // 3.6 m across between x 25 and 45 (2–4 s).
-    let mut mg = Run::with_smoothing(MergeParams::default(), None);
+    let mut mg = Run::with_smoothing(MergeParams::default(), SmoothParams::off());
     let y_at = |t: f64| {
         if t < 2.0 {
             1.8

@@ -100,11 +100,11 @@ pub(super) struct Run {
 impl Run {
     /// The merge of `params`, smoothed with the default settings.
     pub(super) fn new(params: MergeParams) -> Self {
-        Self::with_smoothing(params, Some(SmoothParams::default()))
+        Self::with_smoothing(params, SmoothParams::default())
     }
 
-    /// The merge of `params`, smoothed with `smooth` (`None`: not).
-    pub(super) fn with_smoothing(params: MergeParams, smooth: Option<SmoothParams>) -> Self {
+    /// The merge of `params`, smoothed with `smooth`.
+    pub(super) fn with_smoothing(params: MergeParams, smooth: SmoothParams) -> Self {
         Self {
             smoother: Smoother::new(smooth, params.period_ns),
             systematic_sigma_m: params.systematic_sigma_m,
@@ -202,7 +202,7 @@ pub(super) fn push_frames(mg: &mut Run, cam: Cam, frames: std::ops::Range<i64>, 
 /// smoothed with `smooth`.
 pub(super) fn one_camera_passage(
     params: MergeParams,
-    smooth: Option<SmoothParams>,
+    smooth: SmoothParams,
     lost: std::ops::Range<i64>,
 ) -> Passage {
     let mut mg = Run::with_smoothing(params, smooth);

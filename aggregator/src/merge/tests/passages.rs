@@ -19,7 +19,7 @@ fn every_written_sigma_carries_the_systematic_floor() {
             systematic_sigma_m,
             ..MergeParams::default()
         };
-        one_camera_passage(params, Some(SmoothParams::default()), 0..0).records
+        one_camera_passage(params, SmoothParams::default(), 0..0).records
     };
     let (bare, floored) = (run(0.0), run(0.05));
     assert_eq!(bare.len(), floored.len());
@@ -34,10 +34,9 @@ fn every_written_sigma_carries_the_systematic_floor() {
 #[test]
 fn smoothing_fills_a_camera_gap_and_can_be_turned_off() {
     // Frames 30..33 lost.
-    let run =
-        |smooth: Option<SmoothParams>| one_camera_passage(MergeParams::default(), smooth, 30..33);
-    let raw = run(None);
-    let smooth = run(Some(SmoothParams::default()));
+    let run = |smooth: SmoothParams| one_camera_passage(MergeParams::default(), smooth, 30..33);
+    let raw = run(SmoothParams::off());
+    let smooth = run(SmoothParams::default());
     let at = |p: &Passage, k: i64| p.records.iter().filter(|r| r.time_ns == k * FRAME).count();
     assert_eq!(at(&raw, 31), 0);
     assert_eq!(at(&smooth, 31), 3, "the gap bridged for each N tire");
