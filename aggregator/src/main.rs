@@ -109,7 +109,7 @@ fn run(cli: Cli) -> Result<()> {
                 .enable_all()
                 .build()
                 .context("starting the async runtime")?;
-            rt.block_on(daemon::run(cfg, daemon::signals()))?;
+            rt.block_on(daemon::run(cfg, deckwatch_proto::service::signals()))?;
             Ok(())
         }
         Command::Merge { config, messages } => {

@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use deckwatch_proto::message::{status_key, tires_key, MappingInfo, StageTimings, StatusMessage};
+use deckwatch_proto::service::{notify, NotifyState};
 use deckwatch_proto::stream::{index_line, write_stream_metadata, ClockSource, INDEX_HEADER};
 use deckwatch_proto::{CameraConfig, IndexRecord, StreamManifest, SyncState};
 
@@ -66,15 +67,6 @@ pub struct RunReport {
     pub publish_dropped: u64,
     /// Wall time from the first frame to the last message.
     pub seconds: f64,
-}
-
-/// Tells systemd (when started by it) how the service is; a no-op otherwise.
-fn notify(state: &[sd_notify::NotifyState<'_>]) {
-    if std::env::var_os("NOTIFY_SOCKET").is_some() {
-        if let Err(e) = sd_notify::notify(false, state) {
-            tracing::debug!(error = %e, "sd_notify failed");
-        }
-    }
 }
 
 /// The two models, loaded with the configured runtime.
@@ -237,7 +229,7 @@ pub async fn run(
     };
     let outbox = Outbox::declare(&session, &tires_key(&bridge, &cam_id), hold)?;
     let status = Outbox::declare(&session, &status_key(&bridge, &cam_id), Hold::Live { n: 1 })?;
-    notify(&[sd_notify::NotifyState::Ready]);
+    notify(&[NotifyState::Ready]);
     tracing::info!(key = %tires_key(&bridge, &cam_id), mode, "ready");
 
     let live = capture.live();
@@ -288,7 +280,7 @@ pub async fn run(
     tokio::select! {
         _ = &mut shutdown => {
             tracing::info!("shutting down: draining the queue");
-            notify(&[sd_notify::NotifyState::Stopping]);
+            notify(&[NotifyState::Stopping]);
             counters.stop.store(true, Ordering::Relaxed);
         }
         _ = done_rx => {}
@@ -424,7 +416,7 @@ fn process_loop(
             last_mapping = Some(msg.mapping.clone());
             outbox.put(msg.encode())?;
             if last_watchdog.elapsed() >= Duration::from_secs(1) {
-                notify(&[sd_notify::NotifyState::Watchdog]);
+                notify(&[NotifyState::Watchdog]);
                 last_watchdog = Instant::now();
             }
             let frames_in = counters.frames_in.load(Ordering::Relaxed);
@@ -665,22 +657,4 @@ pub fn record_frames(
     write_stream_metadata(out, &manifest, camera, &records)?;
     tracing::info!(frames = records.len(), out = %out.display(), "recorded");
     Ok(records.len() as u64)
-}
-
-/// Waits for SIGTERM or SIGINT.
-pub async fn signals() {
-    use tokio::signal::unix::{signal, SignalKind};
-    let term = signal(SignalKind::terminate());
-    let int = signal(SignalKind::interrupt());
-    match (term, int) {
-        (Ok(mut t), Ok(mut i)) => {
-            tokio::select! {
-                _ = t.recv() => {},
-                _ = i.recv() => {},
-            }
-        }
-        _ => {
-            let _ = tokio::signal::ctrl_c().await;
-        }
-    }
 }

@@ -136,7 +136,7 @@ fn main() -> ExitCode {
                     .filter(|d| d.is_finite() && *d > 0.0)
                     .map(Duration::from_secs_f64);
                 report(
-                    daemon::record(cfg, out, d, daemon::signals())
+                    daemon::record(cfg, out, d, deckwatch_proto::service::signals())
                         .await
                         .map(|_| ()),
                 )
@@ -144,7 +144,7 @@ fn main() -> ExitCode {
             None => {
                 let source = replay.unwrap_or(Source::Live);
                 report(
-                    daemon::run(cfg, source, daemon::signals())
+                    daemon::run(cfg, source, deckwatch_proto::service::signals())
                         .await
                         .map(|_| ()),
                 )

@@ -141,7 +141,7 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
             let rgb = Rgb::new(img.width, img.height, &img.rgb).unwrap();
             for p in pixel_truth(&rig, k, t, &motions, &img) {
                 // The node keeps the tires facing the camera only.
-                if !p.visible || p.side != rig.mount.side {
+                if !p.visible || p.truth.side != rig.mount.side {
                     continue;
                 }
                 let (u, v) = (p.u.unwrap(), p.v.unwrap());
@@ -154,7 +154,7 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                 else {
                     continue;
                 };
-                let c = v3(p.x, p.y, 0.0);
+                let c = v3(p.truth.x, p.truth.y, 0.0);
                 let px = |q| rig.pixel(&pose, q).0.unwrap();
                 let (a, b) = (px(c + v3(-0.5, 0.0, 0.0)), px(c + v3(0.5, 0.0, 0.0)));
                 let road = ((b.0 - a.0) as f32, (b.1 - a.1) as f32);
@@ -181,9 +181,9 @@ fn exact_masks(preset: &str, cams: &[u32]) -> Vec<String> {
                     let (gu, gv) = cp.opencv();
                     let (du, dv) = (f64::from(gu) - u, f64::from(gv) - v);
                     let (ex, ey) = to_deck(du, dv);
-                    let ground =
-                        (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
-                    bins.entry((way, p.vehicle, (ground / 10.0) as u32))
+                    let ground = (p.truth.x - rig.nominal.position[0])
+                        .hypot(p.truth.y - rig.nominal.position[1]);
+                    bins.entry((way, p.truth.vehicle, (ground / 10.0) as u32))
                         .or_default()
                         .push([du, dv, ex, ey]);
                 }

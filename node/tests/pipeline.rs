@@ -250,7 +250,8 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
             let (u, v) = (p.u.unwrap(), p.v.unwrap());
             run.visible += 1;
             let Some((d, r)) = best else {
-                let ground = (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
+                let ground = (p.truth.x - rig.nominal.position[0])
+                    .hypot(p.truth.y - rig.nominal.position[1]);
                 let e = run.missed.entry((ground / 10.0) as u32).or_default();
                 if msg.vehicles.is_empty() {
                     e.0 += 1;
@@ -262,11 +263,12 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
             run.found += 1;
             run.pixel_err.push(d);
             if let Some(w) = &r.world {
-                let (ex, ey) = (w.x - p.x, w.y - p.y);
+                let (ex, ey) = (w.x - p.truth.x, w.y - p.truth.y);
                 let c = w.cov;
                 let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
                 let m2 = (ex * ex * c[1][1] - 2.0 * ex * ey * c[0][1] + ey * ey * c[0][0]) / det;
-                let ground = (p.x - rig.nominal.position[0]).hypot(p.y - rig.nominal.position[1]);
+                let ground = (p.truth.x - rig.nominal.position[0])
+                    .hypot(p.truth.y - rig.nominal.position[1]);
                 let bin = run.honest.entry((ground / 10.0) as u32).or_default();
                 bin.1 += 1;
                 if m2 < 4.61 {
@@ -283,8 +285,8 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
                         error: ex.hypot(ey),
                         signed: [ex, ey],
                         frame: k,
-                        axle: p.axle,
-                        side: format!("{:?}", p.side),
+                        axle: p.truth.axle,
+                        side: format!("{:?}", p.truth.side),
                         ground,
                         pixel: [u, v],
                         pixel_error: d,

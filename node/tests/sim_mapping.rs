@@ -179,12 +179,12 @@ fn run_with(scenario: &str, cam: u32, sway: f64, frames: u64, params: MapperPara
             let Some(d) = mapping.map(u, v, [[0.0; 2]; 2]) else {
                 continue;
             };
-            let (ex, ey) = (d.x - p.x, d.y - p.y);
+            let (ex, ey) = (d.x - p.truth.x, d.y - p.truth.y);
             let c = d.cov;
             let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
             let m2 = (ex * ex * c[1][1] - 2.0 * ex * ey * c[0][1] + ey * ey * c[0][0]) / det;
-            let ground = ((p.x - rig.nominal.position[0]).powi(2)
-                + (p.y - rig.nominal.position[1]).powi(2))
+            let ground = ((p.truth.x - rig.nominal.position[0]).powi(2)
+                + (p.truth.y - rig.nominal.position[1]).powi(2))
             .sqrt();
             scores.points.push((ground, (ex * ex + ey * ey).sqrt(), m2));
             if ground <= 30.0 {
@@ -193,7 +193,7 @@ fn run_with(scenario: &str, cam: u32, sway: f64, frames: u64, params: MapperPara
                 if debug && e > 0.03 {
                     eprintln!(
                         "cam{cam:02} frame {k}: point at ({:.2}, {:.2}), pixel ({u:.1}, {v:.1}), {ground:.1} m away: error {:.2} cm, m² {m2:.1}",
-                        p.x, p.y, e * 100.0
+                        p.truth.x, p.truth.y, e * 100.0
                     );
                 }
             }

@@ -33,14 +33,55 @@
 //! - [`fused`]: the aggregator's fused tire points (long table).
 //! - `transport` (feature `zenoh`): the Zenoh link of a config as a Zenoh
 //!   config.
+//! - `service` (feature `zenoh`): what both daemons do as system services:
+//!   stop on SIGTERM or SIGINT, tell systemd how they are.
 //! - [`version`]: format versions.
 //! - [`error`]: the error type, which names the file, line and field.
+
+/// The text names of a plain enum: `ALL` (every variant, in order),
+/// `as_str`, `Display` and a `FromStr` whose error names the `noun` and
+/// every accepted name: `text_enum!(Side, "side", { N => "N", S => "S" });`.
+macro_rules! text_enum {
+    ($ty:ident, $noun:literal, { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            pub const ALL: [$ty; [$($name),+].len()] = [$(Self::$variant),+];
+
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $(Self::$variant => $name,)+
+                }
+            }
+        }
+
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.as_str())
+            }
+        }
+
+        impl std::str::FromStr for $ty {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, String> {
+                Self::ALL.into_iter().find(|x| x.as_str() == s).ok_or_else(|| {
+                    format!(
+                        concat!("unknown ", $noun, " \"{}\" ({})"),
+                        s,
+                        [$($name),+].join(", ")
+                    )
+                })
+            }
+        }
+    };
+}
+pub(crate) use text_enum;
 
 pub mod camera;
 pub mod config;
 pub mod error;
 pub mod fused;
 pub mod message;
+#[cfg(feature = "zenoh")]
+pub mod service;
 pub mod stream;
 #[cfg(feature = "zenoh")]
 pub mod transport;
@@ -54,3 +95,27 @@ pub use error::ProtoError;
 pub use stream::{ClockSource, IndexRecord, StreamManifest, SyncState};
 pub use truth::{Axle12, PixelTruthRecord, Side, TruthRecord, VehicleClass};
 pub use version::Version;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_names_round_trip_and_an_unknown_one_lists_the_known() {
+        for c in VehicleClass::ALL {
+            assert_eq!(c.to_string().parse::<VehicleClass>(), Ok(c));
+        }
+        for s in SyncState::ALL {
+            assert_eq!(s.as_str().parse::<SyncState>(), Ok(s));
+        }
+        assert_eq!(Side::ALL, [Side::N, Side::S]);
+        assert_eq!(
+            "E".parse::<Side>(),
+            Err("unknown side \"E\" (N, S)".to_string())
+        );
+        assert_eq!(
+            "van".parse::<VehicleClass>(),
+            Err("unknown vehicle class \"van\" (dump_truck, box_truck, car)".to_string())
+        );
+    }
+}

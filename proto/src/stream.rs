@@ -21,10 +21,8 @@
 //! increases. A truncated index (a recording cut by power loss) reads back
 //! with [`read_index_partial`], which keeps every complete line.
 
-use std::fmt;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
@@ -53,36 +51,12 @@ pub enum SyncState {
     Holdover,
 }
 
-impl SyncState {
-    pub const ALL: [SyncState; 4] = [Self::Unsynced, Self::Coarse, Self::Locked, Self::Holdover];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Unsynced => "unsynced",
-            Self::Coarse => "coarse",
-            Self::Locked => "locked",
-            Self::Holdover => "holdover",
-        }
-    }
-}
-
-impl fmt::Display for SyncState {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for SyncState {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|x| x.as_str() == s)
-            .ok_or_else(|| {
-                format!("unknown sync state \"{s}\" (unsynced, coarse, locked, holdover)")
-            })
-    }
-}
+crate::text_enum!(SyncState, "sync state", {
+    Unsynced => "unsynced",
+    Coarse => "coarse",
+    Locked => "locked",
+    Holdover => "holdover",
+});
 
 /// Where a stream's GPS times came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

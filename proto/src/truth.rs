@@ -19,9 +19,7 @@
 //!   pixel, the depth along the optical axis, and whether the point is in
 //!   the image and unoccluded.
 
-use std::fmt;
 use std::path::Path;
-use std::str::FromStr;
 
 use crate::csvio::{self, Fields};
 use crate::ProtoError;
@@ -37,17 +35,13 @@ pub enum VehicleClass {
     Car,
 }
 
+crate::text_enum!(VehicleClass, "vehicle class", {
+    DumpTruck => "dump_truck",
+    BoxTruck => "box_truck",
+    Car => "car",
+});
+
 impl VehicleClass {
-    pub const ALL: [VehicleClass; 3] = [Self::DumpTruck, Self::BoxTruck, Self::Car];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::DumpTruck => "dump_truck",
-            Self::BoxTruck => "box_truck",
-            Self::Car => "car",
-        }
-    }
-
     /// Index in [`VehicleClass::ALL`]: the YOLO class id of the vehicle model.
     pub fn index(self) -> usize {
         match self {
@@ -55,22 +49,6 @@ impl VehicleClass {
             Self::BoxTruck => 1,
             Self::Car => 2,
         }
-    }
-}
-
-impl fmt::Display for VehicleClass {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for VehicleClass {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|c| c.as_str() == s)
-            .ok_or_else(|| format!("unknown vehicle class \"{s}\" (dump_truck, box_truck, car)"))
     }
 }
 
@@ -83,31 +61,7 @@ pub enum Side {
     S,
 }
 
-impl Side {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::N => "N",
-            Self::S => "S",
-        }
-    }
-}
-
-impl fmt::Display for Side {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for Side {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "N" => Ok(Self::N),
-            "S" => Ok(Self::S),
-            _ => Err(format!("unknown side \"{s}\" (N or S)")),
-        }
-    }
-}
+crate::text_enum!(Side, "side", { N => "N", S => "S" });
 
 /// One line of the long table.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,13 +97,19 @@ fn parse_truth(f: &Fields<'_>) -> Result<TruthRecord, String> {
 /// consecutive frames are exact to far better than a micrometre.
 const DECIMALS: usize = 9;
 
+/// The long table's columns of `r`, without the line's end.
+fn write_truth_columns(w: &mut dyn std::io::Write, r: &TruthRecord) -> std::io::Result<()> {
+    write!(
+        w,
+        "{},{},{},{},{},{},{:.DECIMALS$},{:.DECIMALS$}",
+        r.frame, r.time_ns, r.vehicle, r.class, r.axle, r.side, r.x, r.y
+    )
+}
+
 pub fn write_truth(path: &Path, records: &[TruthRecord]) -> Result<(), ProtoError> {
     csvio::write_rows(path, &TRUTH_HEADER, records, |w, r| {
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{:.DECIMALS$},{:.DECIMALS$}",
-            r.frame, r.time_ns, r.vehicle, r.class, r.axle, r.side, r.x, r.y
-        )
+        write_truth_columns(w, r)?;
+        writeln!(w)
     })
 }
 
@@ -240,17 +200,9 @@ pub fn read_twelve(path: &Path) -> Result<Vec<Option<Axle12>>, ProtoError> {
 /// One line of a camera's pixel table.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PixelTruthRecord {
-    /// The camera's frame number.
-    pub frame: u64,
-    /// GPS time of that frame.
-    pub time_ns: i64,
-    pub vehicle: u32,
-    pub class: VehicleClass,
-    pub axle: u32,
-    pub side: Side,
-    /// World point (FE metres) at that time.
-    pub x: f64,
-    pub y: f64,
+    /// The tire's line of the long table: `frame` the camera's frame
+    /// number, `time_ns` its GPS time, `x`/`y` the world point (FE metres).
+    pub truth: TruthRecord,
     /// Exact pixel (with lens distortion); `None` when behind the camera.
     pub u: Option<f64>,
     pub v: Option<f64>,
@@ -267,17 +219,10 @@ pub const PIXEL_HEADER: [&str; 12] = [
 
 pub fn write_pixel_truth(path: &Path, records: &[PixelTruthRecord]) -> Result<(), ProtoError> {
     csvio::write_rows(path, &PIXEL_HEADER, records, |w, r| {
+        write_truth_columns(w, &r.truth)?;
         writeln!(
             w,
-            "{},{},{},{},{},{},{:.DECIMALS$},{:.DECIMALS$},{},{},{:.6},{}",
-            r.frame,
-            r.time_ns,
-            r.vehicle,
-            r.class,
-            r.axle,
-            r.side,
-            r.x,
-            r.y,
+            ",{},{},{:.6},{}",
             csvio::opt(r.u, 6),
             csvio::opt(r.v, 6),
             r.depth_m,
@@ -294,14 +239,7 @@ pub fn read_pixel_truth(path: &Path) -> Result<Vec<PixelTruthRecord>, ProtoError
             s => return Err(format!("column `visible`: \"{s}\" is not 0 or 1")),
         };
         Ok(PixelTruthRecord {
-            frame: f.get(0)?,
-            time_ns: f.get(1)?,
-            vehicle: f.get(2)?,
-            class: f.str(3).parse()?,
-            axle: f.get(4)?,
-            side: f.str(5).parse()?,
-            x: f.finite(6)?,
-            y: f.finite(7)?,
+            truth: parse_truth(f)?,
             u: f.opt_finite(8)?,
             v: f.opt_finite(9)?,
             depth_m: f.finite(10)?,

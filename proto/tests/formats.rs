@@ -297,25 +297,23 @@ fn pixel_truth_round_trips_and_rejects_nan() {
     let p = dir.path().join("px.csv");
     let recs = vec![
         PixelTruthRecord {
-            frame: 0,
-            time_ns: 1,
-            vehicle: 2,
-            class: VehicleClass::Car,
-            axle: 1,
-            side: Side::S,
-            x: 3.0,
-            y: -1.0,
+            truth: TruthRecord {
+                frame: 0,
+                time_ns: 1,
+                vehicle: 2,
+                class: VehicleClass::Car,
+                axle: 1,
+                side: Side::S,
+                x: 3.0,
+                y: -1.0,
+            },
             u: Some(100.25),
             v: Some(200.5),
             depth_m: 12.5,
             visible: true,
         },
         PixelTruthRecord {
-            u: None,
-            v: None,
-            depth_m: -3.0,
-            visible: false,
-            ..PixelTruthRecord {
+            truth: TruthRecord {
                 frame: 1,
                 time_ns: 2,
                 vehicle: 2,
@@ -324,11 +322,11 @@ fn pixel_truth_round_trips_and_rejects_nan() {
                 side: Side::N,
                 x: 3.0,
                 y: 1.0,
-                u: None,
-                v: None,
-                depth_m: 0.0,
-                visible: false,
-            }
+            },
+            u: None,
+            v: None,
+            depth_m: -3.0,
+            visible: false,
         },
     ];
     truth::write_pixel_truth(&p, &recs).unwrap();

@@ -29,7 +29,7 @@ use deckwatch_proto::stream::{
     write_stream_metadata, ClockSource, IndexRecord, StreamManifest, SyncState,
 };
 use deckwatch_proto::truth::{twelve_from_long, write_pixel_truth, write_truth, write_twelve};
-use deckwatch_proto::{PixelTruthRecord, VehicleClass};
+use deckwatch_proto::{PixelTruthRecord, TruthRecord, VehicleClass};
 
 use crate::bridge::CAMERA_FPS;
 use crate::camera::CameraPose;
@@ -102,14 +102,16 @@ pub fn pixel_truth(
                 }
             });
             out.push(PixelTruthRecord {
-                frame,
-                time_ns: rig.gps_ns(frame),
-                vehicle: i as u32 + 1,
-                class: spec.class,
-                axle: c.axle,
-                side: c.side,
-                x: c.point.x,
-                y: c.point.y,
+                truth: TruthRecord {
+                    frame,
+                    time_ns: rig.gps_ns(frame),
+                    vehicle: i as u32 + 1,
+                    class: spec.class,
+                    axle: c.axle,
+                    side: c.side,
+                    x: c.point.x,
+                    y: c.point.y,
+                },
                 u: px.map(|p| p.0),
                 v: px.map(|p| p.1),
                 depth_m: depth,

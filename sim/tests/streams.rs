@@ -111,7 +111,7 @@ fn rendered_stream_is_a_valid_recorded_stream_with_consistent_truth() {
         } else {
             deckwatch_proto::Side::S
         };
-        let n_near = visible.iter().filter(|p| p.side == near).count();
+        let n_near = visible.iter().filter(|p| p.truth.side == near).count();
         assert!(
             n_near * 2 > visible.len(),
             "{cam}: {n_near} of {} visible on its own side",

@@ -149,6 +149,28 @@ pub fn smooth_passage(
     smooth_tires(records, v0, period_ns, params)
 }
 
+/// A smoothed record of `like`'s vehicle (its id and class): tire `(axle,
+/// side)` at `t` (GPS ns), at `xy` with 1σ `sigma` (m).
+fn record(
+    like: &FusedRecord,
+    t: i64,
+    (axle, side): (u32, Side),
+    [x, y]: [f64; 2],
+    [sigma_x, sigma_y]: [f64; 2],
+) -> FusedRecord {
+    FusedRecord {
+        time_ns: t,
+        vehicle: like.vehicle,
+        class: like.class.clone(),
+        axle,
+        side,
+        x,
+        y,
+        sigma_x,
+        sigma_y,
+    }
+}
+
 /// Smooths every tire (axle, side) of one vehicle's records on its own.
 pub fn smooth_tires(
     records: &[FusedRecord],
@@ -178,17 +200,13 @@ pub fn smooth_tires(
             e.0[0] += s.vx;
             e.0[1] += s.vy;
             e.1 += 1;
-            out.push(FusedRecord {
-                time_ns: s.t,
-                vehicle: proto.vehicle,
-                class: proto.class.clone(),
-                axle,
-                side,
-                x: s.x,
-                y: s.y,
-                sigma_x: s.sigma_x,
-                sigma_y: s.sigma_y,
-            });
+            out.push(record(
+                proto,
+                s.t,
+                (axle, side),
+                [s.x, s.y],
+                [s.sigma_x, s.sigma_y],
+            ));
         }
     }
     out.sort_by_key(|r| (r.time_ns, r.axle, r.side));

@@ -7,7 +7,7 @@ use deckwatch_proto::Side;
 
 use super::body::{rotate, share_axles, square_body, update_yaw};
 use super::rts::{smooth_series, Point};
-use super::{SmoothParams, SmoothedPassage};
+use super::{record, SmoothParams, SmoothedPassage};
 
 /// A tire with fewer points than this is not placed on the rigid vehicle.
 pub(super) const RIGID_MIN_POINTS: usize = 5;
@@ -90,17 +90,19 @@ pub fn smooth_rigid(
         for (k, &(axle, side)) in keys.iter().enumerate() {
             let o = rotate(fit.offset[k], delta);
             let [ovx, ovy] = axes.var_world(offset_var[k]);
-            out.push(FusedRecord {
-                time_ns: s.t,
-                vehicle: proto.vehicle,
-                class: proto.class.clone(),
-                axle,
-                side,
-                x: s.x + o[0] * u[0] + o[1] * across[0],
-                y: s.y + o[0] * u[1] + o[1] * across[1],
-                sigma_x: (s.sigma_x * s.sigma_x + ovx).sqrt(),
-                sigma_y: (s.sigma_y * s.sigma_y + ovy).sqrt(),
-            });
+            out.push(record(
+                proto,
+                s.t,
+                (axle, side),
+                [
+                    s.x + o[0] * u[0] + o[1] * across[0],
+                    s.y + o[0] * u[1] + o[1] * across[1],
+                ],
+                [
+                    (s.sigma_x * s.sigma_x + ovx).sqrt(),
+                    (s.sigma_y * s.sigma_y + ovy).sqrt(),
+                ],
+            ));
         }
     }
     out.sort_by_key(|r| (r.time_ns, r.axle, r.side));

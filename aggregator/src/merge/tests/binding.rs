@@ -10,14 +10,21 @@ use super::kit::*;
 use crate::merge::{MergeParams, INSIDE, NOT_STEADY, TOO_BRIEF};
 use crate::smooth::SmoothParams;
 
-#[test]
-fn two_cameras_one_truck_one_vehicle_fused_on_the_grid() {
-    let mut mg = Run::new(MergeParams::default());
-    // Camera a (N) at frame times, camera b (S) 11 ms later; 22 m/s.
+/// Camera a (N) at frame times and camera b (S) 11 ms later, both over x
+/// 0–60 m with 2 cm noise.
+fn facing_pair() -> (Cam<'static>, Cam<'static>) {
     let a = Cam::new("a", Side::N, (0.0, 60.0)).noise(0.02);
     let b = Cam::new("b", Side::S, (0.0, 60.0))
         .delay(11 * MS)
         .noise(0.02);
+    (a, b)
+}
+
+#[test]
+fn two_cameras_one_truck_one_vehicle_fused_on_the_grid() {
+    let mut mg = Run::new(MergeParams::default());
+    // 22 m/s.
+    let (a, b) = facing_pair();
     for k in 0..60 {
         mg.push(&a.frame(k, &[(1, 10.0, 22.0, -1.8)]));
         mg.push(&b.frame(k, &[(7, 10.0, 22.0, -1.8)]));
@@ -115,10 +122,7 @@ fn a_track_that_first_shows_another_trucks_tires_follows_its_own() {
 #[test]
 fn a_track_first_seen_far_off_joins_its_vehicle_across_the_deck() {
     let mut mg = Run::new(MergeParams::default());
-    let a = Cam::new("a", Side::N, (0.0, 60.0)).noise(0.02);
-    let b = Cam::new("b", Side::S, (0.0, 60.0))
-        .delay(11 * MS)
-        .noise(0.02);
+    let (a, b) = facing_pair();
     for k in 0..60 {
         mg.push(&a.frame(k, &[(1, 10.0, 22.0, -1.8)]));
         // Camera b's first 10 frames are 2.5 m off along X (far range).
