@@ -4,7 +4,11 @@
 //! shutdown on a signal.
 //!
 //! On shutdown what is still buffered is released and written before
-//! [`run`] returns: nothing accepted is lost.
+//! [`run`] returns: nothing accepted is lost. An error of the worker (an
+//! output it cannot write) ends [`run`] at once with that error, so the
+//! process exits non-zero and systemd restarts it; while it works, the
+//! worker pings the systemd watchdog (`WatchdogSec`) at least once a
+//! second, so a stuck worker is restarted too.
 
 use std::future::Future;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,6 +18,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context, Result};
 use deckwatch_proto::message::all_tires_key;
+use deckwatch_proto::service::{notify, NotifyState};
 use deckwatch_proto::transport::zenoh_config;
 
 use crate::config::AggregatorConfig;
@@ -48,10 +53,13 @@ pub async fn run(
         .map_err(|e| anyhow!("subscribing to {key}: {e}"))?;
     tracing::info!(key = %key, out = %out.display(), "aggregating");
 
+    notify(&[NotifyState::Ready]);
+
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
-    let worker = tokio::task::spawn_blocking(move || -> Result<Report> {
+    let mut worker = tokio::task::spawn_blocking(move || -> Result<Report> {
         let start = Instant::now();
+        let mut pinged = Instant::now();
         loop {
             let stopping = s2.load(Ordering::Relaxed);
             let got = if stopping {
@@ -69,14 +77,26 @@ pub async fn run(
             if stopping && got.is_none() {
                 break;
             }
+            if pinged.elapsed() >= Duration::from_secs(1) {
+                notify(&[NotifyState::Watchdog]);
+                pinged = Instant::now();
+            }
         }
         pipeline.finish()?;
         Ok(pipeline.report())
     });
-    shutdown.await;
-    tracing::info!("shutting down: writing what is buffered");
-    stop.store(true, Ordering::Relaxed);
-    let report = worker.await.context("the merge thread")??;
+    tokio::pin!(shutdown);
+    let report = tokio::select! {
+        _ = &mut shutdown => {
+            tracing::info!("shutting down: writing what is buffered");
+            notify(&[NotifyState::Stopping]);
+            stop.store(true, Ordering::Relaxed);
+            (&mut worker).await
+        }
+        // Only an error ends the worker before the stop.
+        done = &mut worker => done,
+    };
+    let report = report.context("the merge thread")?.context("merging")?;
     drop(subscriber);
     session
         .close()

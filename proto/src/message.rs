@@ -14,6 +14,7 @@
 //! |---|---|
 //! | `deckwatch/<bridge>/cam/<camera>/tires` | [`TiresMessage`], one per processed frame, also when it saw nothing |
 //! | `deckwatch/<bridge>/cam/<camera>/status` | periodic node health |
+//! | `deckwatch/<bridge>/cam/<camera>/ack` | [`AckMessage`]: the camera's messages the aggregator has durably merged |
 //! | `deckwatch/<bridge>/fused/tires` | [`FusedTiresMessage`]: a completed passage's fused tire points, in parts |
 //! | `deckwatch/<bridge>/fused/vehicles` | [`PassageMessage`]: one record per completed passage, after its points |
 //!
@@ -30,7 +31,7 @@ use crate::{ProtoError, Side, SyncState, Version};
 /// `format` of [`TiresMessage`].
 pub const TIRES_FORMAT: &str = "deckwatch-tires";
 /// The version of [`TiresMessage`] this build writes and reads.
-pub const TIRES_VERSION: Version = Version::new(1, 1);
+pub const TIRES_VERSION: Version = Version::new(1, 2);
 
 /// `deckwatch/<bridge>/cam/<camera>/tires`.
 pub fn tires_key(bridge: &str, camera: &str) -> String {
@@ -40,6 +41,11 @@ pub fn tires_key(bridge: &str, camera: &str) -> String {
 /// `deckwatch/<bridge>/cam/<camera>/status`.
 pub fn status_key(bridge: &str, camera: &str) -> String {
     format!("deckwatch/{bridge}/cam/{camera}/status")
+}
+
+/// `deckwatch/<bridge>/cam/<camera>/ack`.
+pub fn ack_key(bridge: &str, camera: &str) -> String {
+    format!("deckwatch/{bridge}/cam/{camera}/ack")
 }
 
 /// `deckwatch/<bridge>/cam/*/tires`: every camera's tire messages.
@@ -153,6 +159,18 @@ pub struct TiresMessage {
     #[serde(default)]
     pub static_deck: bool,
     pub timings_ms: StageTimings,
+    /// The message's place in its camera's stream (added in 1.2): a
+    /// replay's frame number, in live capture a counter the node's spool
+    /// keeps across restarts; never reused for another message of the
+    /// camera. The aggregator acknowledges by it ([`AckMessage`]) and drops
+    /// a message whose (camera, seq) it already holds. Absent (1.0, 1.1):
+    /// the frame number ([`TiresMessage::sequence`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seq: Option<u64>,
+    /// The camera's last message: its recording ends here, nothing more
+    /// will come (added in 1.2). The aggregator stops waiting for it.
+    #[serde(default)]
+    pub end_of_stream: bool,
 }
 
 /// The envelope every message starts with.
@@ -179,7 +197,15 @@ impl TiresMessage {
             vehicles: Vec::new(),
             static_deck: false,
             timings_ms: StageTimings::default(),
+            seq: Some(frame),
+            end_of_stream: false,
         }
+    }
+
+    /// [`TiresMessage::seq`], or the frame number where a 1.0/1.1 sender
+    /// gave none.
+    pub fn sequence(&self) -> u64 {
+        self.seq.unwrap_or(self.frame)
     }
 
     /// The message as JSON bytes.
@@ -209,6 +235,111 @@ fn decode_versioned<T: for<'de> Deserialize<'de>>(
     let h: Header = serde_json::from_slice(bytes).map_err(parse)?;
     Version::check(path, format, &h.format, &h.version, version)?;
     serde_json::from_slice(bytes).map_err(parse)
+}
+
+/// `format` of [`AckMessage`].
+pub const ACK_FORMAT: &str = "deckwatch-ack";
+/// The version of [`AckMessage`] this build writes and reads.
+pub const ACK_VERSION: Version = Version::new(1, 0);
+
+/// The aggregator's acknowledgement to one camera
+/// (`deckwatch/<bridge>/cam/<camera>/ack`): every [`TiresMessage::seq`]
+/// of the camera it has durably merged (journaled; after a restart it
+/// still has them). Cumulative and idempotent: each one lists all, so a
+/// lost one costs nothing; the node drops what is listed from its spool
+/// and sends the rest again.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AckMessage {
+    pub format: String,
+    pub version: String,
+    pub bridge: String,
+    pub camera: String,
+    pub merged: SeqRanges,
+}
+
+impl AckMessage {
+    pub fn new(bridge: &str, camera: &str, merged: SeqRanges) -> Self {
+        Self {
+            format: ACK_FORMAT.into(),
+            version: ACK_VERSION.to_string(),
+            bridge: bridge.into(),
+            camera: camera.into(),
+            merged,
+        }
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        serde_json::to_vec(self).unwrap_or_default()
+    }
+
+    /// Reads an ack that arrived on `key`; its ranges must be ordered,
+    /// disjoint and not adjacent (as [`SeqRanges`] writes them).
+    pub fn decode(key: &str, bytes: &[u8]) -> Result<Self, ProtoError> {
+        let m: Self = decode_versioned(key, bytes, ACK_FORMAT, ACK_VERSION)?;
+        if !m.merged.is_canonical() {
+            return Err(ProtoError::Parse {
+                path: Path::new(key).to_path_buf(),
+                message: "`merged`: ranges not ordered, disjoint, each first ≤ last".into(),
+            });
+        }
+        Ok(m)
+    }
+}
+
+/// A set of sequence numbers as ordered, disjoint, non-adjacent inclusive
+/// ranges `[first, last]`: a camera's messages are numbered in order, so
+/// the set stays a range or a few whatever its size.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct SeqRanges(Vec<[u64; 2]>);
+
+impl SeqRanges {
+    pub fn contains(&self, seq: u64) -> bool {
+        let i = self.0.partition_point(|r| r[1] < seq);
+        self.0.get(i).is_some_and(|r| r[0] <= seq)
+    }
+
+    /// Adds `seq`; false if it was there already.
+    pub fn insert(&mut self, seq: u64) -> bool {
+        let i = self.0.partition_point(|r| r[1] < seq);
+        if self.0.get(i).is_some_and(|r| r[0] <= seq) {
+            return false;
+        }
+        let joins_left = i > 0 && self.0[i - 1][1] + 1 == seq;
+        let joins_right = self.0.get(i).is_some_and(|r| r[0] == seq + 1);
+        match (joins_left, joins_right) {
+            (true, true) => {
+                self.0[i - 1][1] = self.0[i][1];
+                self.0.remove(i);
+            }
+            (true, false) => self.0[i - 1][1] = seq,
+            (false, true) => self.0[i][0] = seq,
+            (false, false) => self.0.insert(i, [seq, seq]),
+        }
+        true
+    }
+
+    /// How many numbers the set holds.
+    pub fn len(&self) -> u64 {
+        self.0.iter().map(|r| r[1] - r[0] + 1).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// The ranges, in order.
+    pub fn ranges(&self) -> &[[u64; 2]] {
+        &self.0
+    }
+
+    fn is_canonical(&self) -> bool {
+        self.0.iter().all(|r| r[0] <= r[1])
+            && self
+                .0
+                .windows(2)
+                .all(|w| w[0][1].checked_add(1).is_some_and(|n| n < w[1][0]))
+    }
 }
 
 /// `format` of [`StatusMessage`].
@@ -575,5 +706,41 @@ mod tests {
         assert_eq!(PassageMessage::decode("k", &p.encode()).unwrap(), p);
         let e = PassageMessage::decode("k", &msgs[0].encode()).unwrap_err();
         assert!(e.to_string().contains("deckwatch-passage"), "{e}");
+    }
+
+    #[test]
+    fn a_message_without_seq_is_numbered_by_its_frame() {
+        let m = sample();
+        assert_eq!((m.seq, m.sequence()), (Some(17), 17));
+        let old = String::from_utf8(m.encode())
+            .unwrap()
+            .replace("\"version\":\"1.2\"", "\"version\":\"1.1\"")
+            .replace(",\"seq\":17", "");
+        let d = TiresMessage::decode("k", old.as_bytes()).unwrap();
+        assert_eq!((d.seq, d.sequence(), d.end_of_stream), (None, 17, false));
+    }
+
+    #[test]
+    fn seq_ranges_merge_neighbours_and_acks_refuse_disorder() {
+        let mut r = SeqRanges::default();
+        for s in [5, 7, 6, 1, 2, 9] {
+            assert!(r.insert(s));
+        }
+        assert!(!r.insert(6));
+        assert_eq!(r.ranges(), &[[1, 2], [5, 7], [9, 9]]);
+        assert_eq!(r.len(), 6);
+        assert!(r.contains(5) && r.contains(9) && !r.contains(3) && !r.contains(8));
+        r.insert(8);
+        assert_eq!(r.ranges(), &[[1, 2], [5, 9]]);
+        let ack = AckMessage::new("b", "cam04", r.clone());
+        let back = AckMessage::decode("k", &ack.encode()).unwrap();
+        assert_eq!(back.merged, r);
+        for bad in ["[[5,9],[1,2]]", "[[1,5],[6,9]]", "[[3,2]]"] {
+            let text = format!(
+                "{{\"format\":\"deckwatch-ack\",\"version\":\"1.0\",\"bridge\":\"b\",\"camera\":\"c\",\"merged\":{bad}}}"
+            );
+            let e = AckMessage::decode("deckwatch/b/cam/c/ack", text.as_bytes()).unwrap_err();
+            assert!(e.to_string().contains("merged"), "{bad}: {e}");
+        }
     }
 }
