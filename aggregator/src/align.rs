@@ -11,6 +11,10 @@
 //! whatever pace, order or interleaving they arrived in, as long as none
 //! comes later than the allowance. A message older than what was already
 //! released is *late*: refused, counted, and never reordered into the past.
+//! A camera whose message says `end_of_stream` (a recording's last) has
+//! *ended*: it holds nothing back from then on; once every camera has
+//! ended or is down, and one has ended, the input is over
+//! ([`Aligner::is_over`]).
 //!
 //! Pure: arrival times are passed in, nothing reads a clock.
 
@@ -34,7 +38,10 @@ pub struct AlignParams {
     #[serde(rename = "lateness_s", with = "deckwatch_proto::config::seconds")]
     pub lateness_ns: i64,
     /// A camera silent this long (arrival ns; `down_after_s`) no longer
-    /// holds time back.
+    /// holds time back: the lateness bound of a camera that drops out. Until
+    /// then the others wait for it, so a node that restarts within it has
+    /// its backlog merged as if it had never stopped; after it, its older
+    /// messages are late.
     #[serde(rename = "down_after_s", with = "deckwatch_proto::config::seconds")]
     pub down_after_ns: i64,
 }
@@ -44,7 +51,7 @@ impl Default for AlignParams {
         Self {
             expected: Vec::new(),
             lateness_ns: 100_000_000,
-            down_after_ns: 5_000_000_000,
+            down_after_ns: 60_000_000_000,
         }
     }
 }
@@ -70,12 +77,48 @@ pub struct Late {
     pub released_ns: i64,
 }
 
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
 struct Camera {
+    /// By (GPS ns, frame).
+    #[serde(with = "queue")]
     queue: BTreeMap<(i64, u64), TiresMessage>,
     newest: Option<i64>,
     last_arrival: Option<i64>,
     down: bool,
+    /// Its stream has ended (`end_of_stream`).
+    #[serde(default)]
+    ended: bool,
+}
+
+/// A camera's queue as the list of its messages (JSON keys must be text).
+mod queue {
+    use std::collections::BTreeMap;
+
+    use deckwatch_proto::message::TiresMessage;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(
+        q: &BTreeMap<(i64, u64), TiresMessage>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.collect_seq(q.values())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<BTreeMap<(i64, u64), TiresMessage>, D::Error> {
+        let v: Vec<TiresMessage> = Vec::deserialize(d)?;
+        Ok(v.into_iter().map(|m| ((m.gps_ns, m.frame), m)).collect())
+    }
+}
+
+/// The aligner's whole state, for a checkpoint ([`Aligner::state`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AlignerState {
+    cameras: BTreeMap<String, Camera>,
+    released: Option<i64>,
+    start: Option<i64>,
+    late: u64,
 }
 
 /// The aligner. See the module docs.
@@ -105,6 +148,41 @@ impl Aligner {
         }
     }
 
+    /// The aligner of `params` in the state `s` ([`Aligner::state`]).
+    pub fn restore(params: AlignParams, s: AlignerState) -> Self {
+        let mut cameras = s.cameras;
+        for c in &params.expected {
+            cameras.entry(c.clone()).or_default();
+        }
+        Self {
+            params,
+            cameras,
+            released: s.released,
+            start: s.start,
+            late: s.late,
+        }
+    }
+
+    /// The whole state, to restore it later.
+    pub fn state(&self) -> AlignerState {
+        AlignerState {
+            cameras: self.cameras.clone(),
+            released: self.released,
+            start: self.start,
+            late: self.late,
+        }
+    }
+
+    /// Every camera has ended or is down, at least one has ended, and
+    /// everything is released: no more input will come.
+    pub fn is_over(&self) -> bool {
+        self.cameras.values().any(|c| c.ended)
+            && self
+                .cameras
+                .values()
+                .all(|c| (c.ended || c.down) && c.queue.is_empty())
+    }
+
     /// Takes a message that arrived at `arrival_ns`.
     pub fn push(&mut self, msg: TiresMessage, arrival_ns: i64) -> Result<Vec<Event>, Late> {
         self.start.get_or_insert(arrival_ns);
@@ -128,6 +206,7 @@ impl Aligner {
             });
         }
         cam.last_arrival = Some(arrival_ns);
+        cam.ended = msg.end_of_stream;
         cam.newest = Some(cam.newest.map_or(msg.gps_ns, |n| n.max(msg.gps_ns)));
         cam.queue.insert((msg.gps_ns, msg.frame), msg);
         Ok(events)
@@ -140,14 +219,18 @@ impl Aligner {
         let start = self.start.unwrap_or(arrival_ns);
         for (name, cam) in &mut self.cameras {
             let silent_since = cam.last_arrival.unwrap_or(start);
-            if !cam.down && arrival_ns - silent_since > self.params.down_after_ns {
+            if !cam.down && !cam.ended && arrival_ns - silent_since > self.params.down_after_ns {
                 cam.down = true;
                 events.push(Event::CameraDown {
                     camera: name.clone(),
                 });
             }
         }
-        let live: Vec<&Camera> = self.cameras.values().filter(|c| !c.down).collect();
+        let live: Vec<&Camera> = self
+            .cameras
+            .values()
+            .filter(|c| !c.down && !c.ended)
+            .collect();
         let target = if live.is_empty() {
             // Nobody holds time back: release everything queued.
             self.cameras

@@ -3,8 +3,12 @@
 //! [`Pipeline`] with every sample and its arrival time, the publishers,
 //! shutdown on a signal.
 //!
-//! On shutdown what is still buffered is released and written before
-//! [`run`] returns: nothing accepted is lost. An error of the worker (an
+//! Every message accepted is journaled before it is merged and
+//! acknowledged to its camera after ([`crate::store`]); on shutdown the
+//! journal keeps what is still open (vehicles on the deck, messages not
+//! yet aligned), and the next run goes on from it, so a stop — SIGTERM or
+//! kill -9 — neither loses nor splits anything. Passages are closed as
+//! vehicles leave, and all once every camera's stream has ended. An error of the worker (an
 //! output it cannot write) ends [`run`] at once with that error, so the
 //! process exits non-zero and systemd restarts it; while it works, the
 //! worker pings the systemd watchdog (`WatchdogSec`) at least once a
@@ -25,13 +29,16 @@ use crate::config::AggregatorConfig;
 use crate::pipeline::{Pipeline, Report};
 use crate::sink::Publisher;
 
+/// Messages journaled in one commit at most.
+const MAX_BATCH: usize = 512;
+
 /// Runs until `shutdown` resolves.
 pub async fn run(
     cfg: AggregatorConfig,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<Report> {
     let out = &cfg.aggregator.out;
-    let mut pipeline = Pipeline::create(&cfg, cfg.aggregator.record_messages)?;
+    let (mut pipeline, clock_ns) = Pipeline::open(&cfg)?;
 
     let session = zenoh::open(zenoh_config(&cfg.zenoh)?)
         .await
@@ -58,23 +65,36 @@ pub async fn run(
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
     let mut worker = tokio::task::spawn_blocking(move || -> Result<Report> {
+        // The run's clock goes on from the journal's.
         let start = Instant::now();
+        let now =
+            move |at: Instant| clock_ns + 1 + at.saturating_duration_since(start).as_nanos() as i64;
         let mut pinged = Instant::now();
         loop {
             let stopping = s2.load(Ordering::Relaxed);
-            let got = if stopping {
+            let first = if stopping {
                 rx.try_recv().ok()
             } else {
                 rx.recv_timeout(Duration::from_millis(100)).ok()
             };
-            match &got {
-                Some((key, bytes, arrived)) => {
-                    let at = arrived.duration_since(start).as_nanos() as i64;
-                    pipeline.message(key, bytes, at)?;
+            let mut batch = Vec::new();
+            if let Some((key, bytes, at)) = first {
+                batch.push((key, bytes, now(at)));
+                while batch.len() < MAX_BATCH {
+                    let Ok((key, bytes, at)) = rx.try_recv() else {
+                        break;
+                    };
+                    batch.push((key, bytes, now(at)));
                 }
-                None => pipeline.poll(start.elapsed().as_nanos() as i64)?,
             }
-            if stopping && got.is_none() {
+            let idle = batch.is_empty();
+            if idle {
+                pipeline.poll(now(Instant::now()))?;
+            } else {
+                pipeline.messages(batch)?;
+            }
+            pipeline.acknowledge()?;
+            if stopping && idle {
                 break;
             }
             if pinged.elapsed() >= Duration::from_secs(1) {
@@ -82,13 +102,12 @@ pub async fn run(
                 pinged = Instant::now();
             }
         }
-        pipeline.finish()?;
         Ok(pipeline.report())
     });
     tokio::pin!(shutdown);
     let report = tokio::select! {
         _ = &mut shutdown => {
-            tracing::info!("shutting down: writing what is buffered");
+            tracing::info!("shutting down: the journal keeps what is open");
             notify(&[NotifyState::Stopping]);
             stop.store(true, Ordering::Relaxed);
             (&mut worker).await

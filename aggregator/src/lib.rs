@@ -38,5 +38,6 @@ pub mod plot;
 pub mod score;
 pub mod sink;
 pub mod smooth;
+pub mod store;
 
 pub use sink::parquet;

@@ -2,13 +2,16 @@
 //! together: what `run` does with each message from Zenoh, and
 //! [`merge_file`] with each recorded one.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
+use deckwatch_proto::message::{SeqRanges, TiresMessage};
 
 use crate::chain::{Chain, Counts, Output};
 use crate::config::AggregatorConfig;
-use crate::sink::{Files, Publisher, Recorder};
+use crate::sink::{Files, Publisher, Recorder, MESSAGES};
+use crate::store::{Entry, Progress, Store, JOURNAL_FILE};
 
 /// What a run did.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -17,10 +20,12 @@ pub struct Report {
     pub counts: Counts,
     /// Fused messages published (points parts and passage records).
     pub published: u64,
+    /// Messages dropped as merged already, per camera.
+    pub duplicates: BTreeMap<String, u64>,
 }
 
 /// A chain with its sinks: the output files, optionally the Zenoh
-/// publisher and the recording of the messages.
+/// publisher, the recording of the messages and the journal.
 pub struct Pipeline {
     chain: Chain,
     files: Files,
@@ -28,11 +33,33 @@ pub struct Pipeline {
     publisher: Option<Publisher>,
     /// `<out>/messages.jsonl` when recording.
     recorder: Option<Recorder>,
+    /// `None` offline.
+    journal: Option<Journal>,
+    /// Messages dropped because their (camera, seq) was merged already,
+    /// per camera.
+    duplicates: BTreeMap<String, u64>,
 }
+
+/// The journal and what it records ([`crate::store`]).
+struct Journal {
+    store: Store,
+    /// [`CHECKPOINT_ENTRIES`].
+    checkpoint_every: u64,
+    progress: Progress,
+    /// Passages the replay of the entries gives that are written already.
+    skip: u64,
+    /// Cameras whose merged sequence numbers are to be acknowledged.
+    to_ack: BTreeSet<String>,
+}
+
+/// A checkpoint is taken, between vehicles, once this many entries have
+/// been journaled since the last: it bounds the replay at a restart.
+const CHECKPOINT_ENTRIES: u64 = 3000;
 
 impl Pipeline {
     /// The chain of `cfg` writing into its output directory (its files
-    /// created empty; `messages.jsonl` too when `record` is set).
+    /// created empty; `messages.jsonl` too when `record` is set), with no
+    /// journal: the offline merge.
     pub fn create(cfg: &AggregatorConfig, record: bool) -> Result<Self> {
         let out = &cfg.aggregator.out;
         let merge = cfg.merge.clone();
@@ -52,7 +79,92 @@ impl Pipeline {
             files,
             publisher: None,
             recorder,
+            journal: None,
+            duplicates: BTreeMap::new(),
         })
+    }
+
+    /// The chain of `cfg` on its output directory as the service runs it:
+    /// journaled (`<out>/journal.redb`), its files appended to. What the
+    /// journal holds is replayed first, so the chain is where it was when
+    /// the last run stopped, however it stopped; the passages the replay
+    /// completes that are not in the files yet are written. Returns the
+    /// pipeline and the run's clock to go on from (ns).
+    pub fn open(cfg: &AggregatorConfig) -> Result<(Self, i64)> {
+        let out = &cfg.aggregator.out;
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let (store, rec) = Store::open(&out.join(JOURNAL_FILE))?;
+        let fresh =
+            rec.state.is_none() && rec.entries.is_empty() && rec.progress == Progress::default();
+        let (bridge, align, merge, smooth) = (
+            &cfg.aggregator.bridge,
+            cfg.align_params(),
+            cfg.merge.clone(),
+            cfg.smooth.clone(),
+        );
+        let chain = match rec.state {
+            Some(s) => Chain::restore(bridge, align, merge.clone(), smooth, s),
+            None => {
+                let mut c = Chain::new(bridge, align, merge.clone(), smooth);
+                if fresh {
+                    // Output from a run without a journal: go on after it.
+                    if let Some(last) = Files::last_vehicle(out)? {
+                        tracing::info!(last, "continuing the vehicle ids of the output found");
+                        c.resume_vehicles_at(last + 1);
+                    }
+                }
+                c
+            }
+        };
+        let lengths = &rec.progress.lengths;
+        let files = Files::open(out, merge.period_ns, lengths)?;
+        let recorder = if cfg.aggregator.record_messages {
+            Some(Recorder::open(out, lengths.get(MESSAGES).copied())?)
+        } else {
+            None
+        };
+        let clock_ns = rec.progress.clock_ns;
+        let mut p = Self {
+            chain,
+            files,
+            publisher: None,
+            recorder,
+            journal: Some(Journal {
+                store,
+                checkpoint_every: CHECKPOINT_ENTRIES,
+                skip: rec.progress.passages,
+                progress: rec.progress,
+                to_ack: BTreeSet::new(),
+            }),
+            duplicates: BTreeMap::new(),
+        };
+        let n = rec.entries.len();
+        for e in rec.entries {
+            let out = match e {
+                Entry::Message {
+                    arrived_ns,
+                    key,
+                    text,
+                } => p.chain.message(&key, text.as_bytes(), arrived_ns),
+                Entry::Poll { now_ns } => p.chain.poll(now_ns),
+            };
+            p.write(out)?;
+        }
+        if let Some(j) = &mut p.journal {
+            if j.skip > 0 {
+                bail!(
+                    "{}: the journal says {} more passages were written than its entries give: \
+                     it does not belong to this output or configuration",
+                    out.display(),
+                    j.skip
+                );
+            }
+            j.to_ack = j.progress.merged.keys().cloned().collect();
+        }
+        if n > 0 {
+            tracing::info!(entries = n, "journal replayed");
+        }
+        Ok((p, clock_ns))
     }
 
     /// Publishes every completed passage with `publisher` too.
@@ -61,19 +173,121 @@ impl Pipeline {
     }
 
     /// One message as it arrived on `key` (`arrived_ns` on the run's
-    /// clock): recorded, through the chain; what completed written.
+    /// clock) ([`Pipeline::messages`]).
     pub fn message(&mut self, key: &str, bytes: &[u8], arrived_ns: i64) -> Result<()> {
-        if let Some(r) = &mut self.recorder {
-            r.record(bytes)?;
-        }
-        let out = self.chain.message(key, bytes, arrived_ns);
-        self.write(out)
+        self.messages(vec![(key.to_string(), bytes.to_vec(), arrived_ns)])
     }
 
-    /// Releases what the clock `now_ns` allows and writes what completed.
+    /// Messages as they arrived, each on its key at its time on the run's
+    /// clock: a message whose (camera, seq) is merged already is dropped
+    /// and counted (and acknowledged again); the others recorded,
+    /// journaled (one commit for all), then through the chain; what
+    /// completed written.
+    pub fn messages(&mut self, batch: Vec<(String, Vec<u8>, i64)>) -> Result<()> {
+        let mut accepted = Vec::new();
+        for (key, bytes, at) in batch {
+            let m = match TiresMessage::decode(&key, &bytes) {
+                Ok(m) => m,
+                Err(e) => {
+                    if let Some(r) = &mut self.recorder {
+                        r.record(&bytes)?;
+                    }
+                    self.chain.refused(&e);
+                    continue;
+                }
+            };
+            if let Some(j) = &mut self.journal {
+                let merged = j.progress.merged.entry(m.camera.clone()).or_default();
+                j.to_ack.insert(m.camera.clone());
+                if !merged.insert(m.sequence()) {
+                    *self.duplicates.entry(m.camera.clone()).or_default() += 1;
+                    continue;
+                }
+            }
+            if let Some(r) = &mut self.recorder {
+                r.record(&bytes)?;
+            }
+            accepted.push((key, bytes, m, at));
+        }
+        if accepted.is_empty() {
+            return Ok(());
+        }
+        if let Some(j) = &mut self.journal {
+            let entries: Vec<Entry> = accepted
+                .iter()
+                .map(|(key, bytes, _, at)| Entry::Message {
+                    arrived_ns: *at,
+                    key: key.clone(),
+                    text: String::from_utf8_lossy(bytes).into_owned(),
+                })
+                .collect();
+            j.progress.clock_ns = j
+                .progress
+                .clock_ns
+                .max(accepted.iter().map(|a| a.3).max().unwrap_or(0));
+            if let Some(r) = &mut self.recorder {
+                j.progress.lengths.insert(MESSAGES.into(), r.synced_len()?);
+            }
+            j.store.append(&entries, &j.progress)?;
+        }
+        for (_, _, m, at) in accepted {
+            let out = self.chain.push(m, at);
+            self.write(out)?;
+        }
+        self.checkpoint()
+    }
+
+    /// Releases what the clock `now_ns` allows and writes what completed;
+    /// a poll that moved the chain is journaled first.
     pub fn poll(&mut self, now_ns: i64) -> Result<()> {
         let out = self.chain.poll(now_ns);
-        self.write(out)
+        if out.moved {
+            if let Some(j) = &mut self.journal {
+                j.progress.clock_ns = j.progress.clock_ns.max(now_ns);
+                j.store.append(&[Entry::Poll { now_ns }], &j.progress)?;
+            }
+        }
+        self.write(out)?;
+        self.checkpoint()
+    }
+
+    /// The acknowledgements due: for each camera heard from since the last
+    /// call, every sequence number of it merged.
+    pub fn take_acks(&mut self) -> Vec<(String, SeqRanges)> {
+        let Some(j) = &mut self.journal else {
+            return Vec::new();
+        };
+        std::mem::take(&mut j.to_ack)
+            .into_iter()
+            .filter_map(|c| Some((c.clone(), j.progress.merged.get(&c)?.clone())))
+            .collect()
+    }
+
+    /// Sends the acknowledgements due ([`Pipeline::take_acks`]) with the
+    /// publisher.
+    pub fn acknowledge(&mut self) -> Result<()> {
+        let acks = self.take_acks();
+        if let Some(p) = &self.publisher {
+            for (camera, merged) in acks {
+                p.ack(&camera, merged)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A checkpoint when one is due and the chain is between vehicles.
+    fn checkpoint(&mut self) -> Result<()> {
+        let Some(j) = &mut self.journal else {
+            return Ok(());
+        };
+        if j.store.since_checkpoint() < j.checkpoint_every || j.skip > 0 {
+            return Ok(());
+        }
+        if let Some(state) = self.chain.state() {
+            j.progress.passages = 0;
+            j.store.checkpoint(&state, &j.progress)?;
+        }
+        Ok(())
     }
 
     /// Releases and writes everything still buffered.
@@ -86,6 +300,7 @@ impl Pipeline {
         Report {
             counts: self.chain.counts().clone(),
             published: self.publisher.as_ref().map_or(0, Publisher::published),
+            duplicates: self.duplicates.clone(),
         }
     }
 
@@ -101,9 +316,22 @@ impl Pipeline {
             );
         }
         for c in out.passages {
+            if let Some(j) = &mut self.journal {
+                if j.skip > 0 {
+                    // Written before the restart.
+                    j.skip -= 1;
+                    continue;
+                }
+            }
             self.files.write(&c)?;
             if let Some(p) = &mut self.publisher {
                 p.write(&c)?;
+            }
+            if let Some(j) = &mut self.journal {
+                j.progress.passages += 1;
+                let lengths = self.files.lengths()?;
+                j.progress.lengths.extend(lengths);
+                j.store.progress(&j.progress)?;
             }
             let (p, m) = (&c.passage, &c.summary);
             tracing::info!(
@@ -143,4 +371,124 @@ pub fn merge_file(cfg: &AggregatorConfig, messages: &Path) -> Result<Report> {
     }
     pipeline.finish()?;
     Ok(pipeline.report())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use deckwatch_proto::Side;
+
+    use super::*;
+    use crate::merge::tests::kit::{Cam, Truck};
+
+    /// Two cameras facing each other over x 0–60 m; two trucks 7 s apart;
+    /// 300 frames, the last marked as the end of each stream.
+    fn messages() -> Vec<(String, Vec<u8>, i64)> {
+        let a = Cam::new("a", Side::N, (0.0, 60.0)).noise(0.02);
+        let b = Cam::new("b", Side::S, (0.0, 60.0)).noise(0.02);
+        let mut out = Vec::new();
+        for k in 0..300i64 {
+            let trucks: Vec<Truck> = [(1, 5.0, 20.0, -1.8), (2, -135.0, 20.0, 1.8)]
+                .into_iter()
+                .filter(|t| (-20.0..80.0).contains(&(t.1 + t.2 * k as f64 / 30.0)))
+                .collect();
+            for cam in [a, b] {
+                let mut m = cam.frame(k, &trucks);
+                m.end_of_stream = k == 299;
+                let key = format!("deckwatch/b/cam/{}/tires", m.camera);
+                out.push((key, m.encode(), out.len() as i64 * 1_000_000));
+            }
+        }
+        out
+    }
+
+    fn config(out: &Path) -> AggregatorConfig {
+        let text = format!(
+            "[aggregator]\nbridge = \"b\"\ncameras = [\"a\", \"b\"]\nout = \"{}\"\nrecord_messages = true\n",
+            out.display()
+        );
+        AggregatorConfig::from_toml(&text, &out.with_extension("toml")).unwrap()
+    }
+
+    /// Every output file under `out` but the journal, by relative path.
+    fn files(out: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+        let mut f = BTreeMap::new();
+        for dir in [out.to_path_buf(), out.join("passages")] {
+            for e in std::fs::read_dir(&dir).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_file() && p.file_name().unwrap() != JOURNAL_FILE {
+                    f.insert(
+                        p.strip_prefix(out).unwrap().to_path_buf(),
+                        std::fs::read(&p).unwrap(),
+                    );
+                }
+            }
+        }
+        f
+    }
+
+    fn feed(p: &mut Pipeline, msgs: &[(String, Vec<u8>, i64)]) {
+        for batch in msgs.chunks(7) {
+            p.messages(batch.to_vec()).unwrap();
+            let t = batch.last().unwrap().2;
+            p.poll(t).unwrap();
+        }
+    }
+
+    #[test]
+    fn a_run_stopped_anywhere_and_sent_everything_again_writes_what_an_uninterrupted_one_does() {
+        let msgs = messages();
+        let dir = tempfile::tempdir().unwrap();
+        let whole = dir.path().join("whole");
+        let (mut p, _) = Pipeline::open(&config(&whole)).unwrap();
+        feed(&mut p, &msgs);
+        let r = p.report();
+        assert_eq!(r.counts.passages, 2, "{r:?}");
+        drop(p);
+        let want = files(&whole);
+        assert!(want.contains_key(Path::new("passages/vehicle-2.parquet")));
+
+        // Stopped (dropped, as by kill -9) mid-passage, between the
+        // passages, and after the first was written with a torn write
+        // after it; checkpoints every 50 entries.
+        for (n, stops) in [(0, vec![90usize]), (1, vec![250, 330, 331, 500])] {
+            let out = dir.path().join(format!("stopped-{n}"));
+            let mut sent = 0;
+            for &stop in &stops {
+                let (mut p, _) = Pipeline::open(&config(&out)).unwrap();
+                p.journal.as_mut().unwrap().checkpoint_every = 50;
+                // The node sends again what was not acknowledged: here
+                // everything from the start.
+                feed(&mut p, &msgs[..stop]);
+                sent = stop;
+                drop(p);
+                if stop == 331 {
+                    use std::io::Write;
+                    let mut f = std::fs::OpenOptions::new()
+                        .append(true)
+                        .open(out.join("tires.csv"))
+                        .unwrap();
+                    f.write_all(b"1780315200,7,dump_tr").unwrap();
+                }
+            }
+            let (mut p, _) = Pipeline::open(&config(&out)).unwrap();
+            p.journal.as_mut().unwrap().checkpoint_every = 50;
+            feed(&mut p, &msgs);
+            assert!(sent > 0);
+            let dups: u64 = p.report().duplicates.values().sum();
+            assert!(dups >= 90, "{dups} duplicates");
+            drop(p);
+            let (_, rec) = Store::open(&out.join(JOURNAL_FILE)).unwrap();
+            assert!(rec.state.is_some(), "a checkpoint was taken");
+            let got = files(&out);
+            assert_eq!(
+                got.keys().collect::<Vec<_>>(),
+                want.keys().collect::<Vec<_>>()
+            );
+            for (k, v) in &want {
+                assert!(got[k] == *v, "stops {stops:?}: {} differs", k.display());
+            }
+        }
+    }
 }

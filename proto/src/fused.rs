@@ -9,7 +9,7 @@
 //! output is scored against the truth line by line.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::csvio::{self, Fields};
 use crate::truth::{twelve_column, Axle12};
@@ -66,7 +66,8 @@ fn parse_fused(f: &Fields<'_>) -> Result<FusedRecord, String> {
     })
 }
 
-fn write_line(w: &mut dyn Write, r: &FusedRecord) -> std::io::Result<()> {
+/// One line of the long table ([`FUSED_HEADER`]'s columns), with its end.
+pub fn write_fused_line(w: &mut dyn Write, r: &FusedRecord) -> std::io::Result<()> {
     writeln!(
         w,
         "{},{},{},{},{},{:.6},{:.6},{:.6},{:.6}",
@@ -75,34 +76,7 @@ fn write_line(w: &mut dyn Write, r: &FusedRecord) -> std::io::Result<()> {
 }
 
 pub fn write_fused(path: &Path, records: &[FusedRecord]) -> Result<(), ProtoError> {
-    csvio::write_rows(path, &FUSED_HEADER, records, write_line)
-}
-
-/// A fused table written as results come: the header at creation, then
-/// each batch appended and flushed, so a stop loses nothing written.
-pub struct FusedWriter {
-    path: PathBuf,
-    file: std::io::BufWriter<std::fs::File>,
-}
-
-impl FusedWriter {
-    pub fn create(path: &Path) -> Result<Self, ProtoError> {
-        let err = |e| ProtoError::io(path, e);
-        let mut file = std::io::BufWriter::new(std::fs::File::create(path).map_err(err)?);
-        writeln!(file, "{}", FUSED_HEADER.join(",")).map_err(err)?;
-        file.flush().map_err(err)?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            file,
-        })
-    }
-
-    pub fn append(&mut self, records: &[FusedRecord]) -> Result<(), ProtoError> {
-        for r in records {
-            write_line(&mut self.file, r).map_err(|e| ProtoError::io(&self.path, e))?;
-        }
-        self.file.flush().map_err(|e| ProtoError::io(&self.path, e))
-    }
+    csvio::write_rows(path, &FUSED_HEADER, records, write_fused_line)
 }
 
 pub fn read_fused(path: &Path) -> Result<Vec<FusedRecord>, ProtoError> {
@@ -174,9 +148,7 @@ mod tests {
         }];
         write_fused(&p, &rows).unwrap();
         assert_eq!(read_fused(&p).unwrap(), rows);
-        let mut w = FusedWriter::create(&p).unwrap();
-        w.append(&rows).unwrap();
-        w.append(&rows).unwrap();
+        write_fused(&p, &[rows.clone(), rows].concat()).unwrap();
         assert_eq!(read_fused(&p).unwrap().len(), 2);
         let text = std::fs::read_to_string(&p).unwrap();
         std::fs::write(&p, text.replace(",S,", ",W,")).unwrap();

@@ -60,7 +60,7 @@ mod slot;
 mod vehicle;
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
 use std::collections::HashMap;
 
@@ -168,6 +168,16 @@ impl Merger {
             first_seen: HashMap::new(),
             dropped: Vec::new(),
         }
+    }
+
+    /// Numbers the next vehicle `id` (a run that continues another).
+    pub fn resume_at(&mut self, id: u64) {
+        self.next_id = id.max(1);
+    }
+
+    /// The id the next vehicle gets.
+    pub fn next_vehicle(&self) -> u64 {
+        self.next_id
     }
 
     /// Vehicles on the deck now.

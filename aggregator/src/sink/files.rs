@@ -3,7 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use deckwatch_proto::fused::{twelve_from_fused, FusedWriter};
+use std::collections::BTreeMap;
+
+use deckwatch_proto::fused::{twelve_from_fused, write_fused_line, FUSED_HEADER};
 use deckwatch_proto::message::PassageMessage;
 use deckwatch_proto::truth::write_twelve;
 
@@ -48,30 +50,87 @@ pub struct Files {
     dir: PathBuf,
     /// The output period (GPS ns) of the 12-column table.
     period_ns: i64,
-    tires: FusedWriter,
+    tires: Appender,
     passages: Appender,
     jsonl: Appender,
 }
+
+/// The appended tables, by file name.
+const TIRES: &str = "tires.csv";
+const PASSAGES: &str = "passages.csv";
+const PASSAGES_JSONL: &str = "passages.jsonl";
 
 impl Files {
     /// The files under `out` (created empty), the 12-column table at
     /// `period_ns`.
     pub fn create(out: &Path, period_ns: i64) -> Result<Self> {
-        let dir = out.join("passages");
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let dir = Self::passages_dir(out)?;
+        let header = FUSED_HEADER.join(",");
         Ok(Self {
             period_ns,
-            tires: FusedWriter::create(&out.join("tires.csv"))?,
-            passages: Appender::create(out.join("passages.csv"), Some(PASSAGES_HEADER))?,
-            jsonl: Appender::create(out.join("passages.jsonl"), None)?,
+            tires: Appender::create(out.join(TIRES), Some(&header))?,
+            passages: Appender::create(out.join(PASSAGES), Some(PASSAGES_HEADER))?,
+            jsonl: Appender::create(out.join(PASSAGES_JSONL), None)?,
             dir,
         })
+    }
+
+    /// The files under `out` to be appended to, each cut back first to
+    /// its length in `lengths` ([`Files::lengths`]) where it has one.
+    pub fn open(out: &Path, period_ns: i64, lengths: &BTreeMap<String, u64>) -> Result<Self> {
+        let dir = Self::passages_dir(out)?;
+        let header = FUSED_HEADER.join(",");
+        let open = |name: &str, header: Option<&str>| {
+            Appender::open(out.join(name), header, lengths.get(name).copied())
+        };
+        Ok(Self {
+            period_ns,
+            tires: open(TIRES, Some(&header))?,
+            passages: open(PASSAGES, Some(PASSAGES_HEADER))?,
+            jsonl: open(PASSAGES_JSONL, None)?,
+            dir,
+        })
+    }
+
+    fn passages_dir(out: &Path) -> Result<PathBuf> {
+        let dir = out.join("passages");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        Ok(dir)
+    }
+
+    /// The appended tables' lengths, once on disk, by file name.
+    pub fn lengths(&mut self) -> Result<BTreeMap<String, u64>> {
+        Ok(BTreeMap::from([
+            (TIRES.to_string(), self.tires.synced_len()?),
+            (PASSAGES.to_string(), self.passages.synced_len()?),
+            (PASSAGES_JSONL.to_string(), self.jsonl.synced_len()?),
+        ]))
+    }
+
+    /// The highest vehicle id in `out`'s passages table, if it has one: a
+    /// run without a journal there goes on after it.
+    pub fn last_vehicle(out: &Path) -> Result<Option<u64>> {
+        let path = out.join(PASSAGES);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+        };
+        Ok(text
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
+            .max())
     }
 
     /// Writes completed passage `c` to every file.
     pub fn write(&mut self, c: &Completed) -> Result<()> {
         let (p, m) = (&c.passage, &c.summary);
-        self.tires.append(&p.records)?;
+        self.tires.write(|w| {
+            p.records
+                .iter()
+                .try_for_each(|r| write_fused_line(&mut *w, r))
+        })?;
         self.passages.line(&passage_line(m))?;
         self.jsonl.line(&serde_json::to_string(m)?)?;
         let stem = self.dir.join(format!("vehicle-{}", p.vehicle));

@@ -1,8 +1,10 @@
-//! Zenoh publishing of the completed passages.
+//! Zenoh publishing of the completed passages, and of the acknowledgements
+//! to the cameras.
 
 use anyhow::{anyhow, Result};
 use deckwatch_proto::message::{
-    fused_tires_key, fused_vehicles_key, FusedPoint, FusedTiresMessage,
+    ack_key, fused_tires_key, fused_vehicles_key, AckMessage, FusedPoint, FusedTiresMessage,
+    SeqRanges,
 };
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
@@ -13,6 +15,7 @@ use crate::chain::Completed;
 /// The publishers of `deckwatch/<bridge>/fused/tires` and
 /// `…/fused/vehicles`, declared once.
 pub struct Publisher {
+    session: zenoh::Session,
     bridge: String,
     tires: zenoh::pubsub::Publisher<'static>,
     vehicles: zenoh::pubsub::Publisher<'static>,
@@ -36,11 +39,23 @@ impl Publisher {
             }
         };
         Ok(Self {
+            session: session.clone(),
             bridge: bridge.into(),
             tires: publisher(fused_tires_key(bridge)).await?,
             vehicles: publisher(fused_vehicles_key(bridge)).await?,
             published: 0,
         })
+    }
+
+    /// Tells `camera` every sequence number of it merged
+    /// (`deckwatch/<bridge>/cam/<camera>/ack`).
+    pub fn ack(&self, camera: &str, merged: SeqRanges) -> Result<()> {
+        let m = AckMessage::new(&self.bridge, camera, merged);
+        self.session
+            .put(ack_key(&self.bridge, camera), m.encode())
+            .encoding(Encoding::APPLICATION_JSON)
+            .wait()
+            .map_err(|e| anyhow!("acknowledging {camera}: {e}"))
     }
 
     pub fn published(&self) -> u64 {

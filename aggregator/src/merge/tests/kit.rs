@@ -10,12 +10,12 @@ use crate::chain::complete;
 use crate::merge::{Dropped, MergeParams, Merger, Passage};
 use crate::smooth::{SmoothParams, Smoother};
 
-pub(super) const MS: i64 = 1_000_000;
-pub(super) const FRAME: i64 = 33_333_333;
+pub(crate) const MS: i64 = 1_000_000;
+pub(crate) const FRAME: i64 = 33_333_333;
 
 /// A tri-axle truck's tires at time t: front at x0 + v t, axles 0, 3.6,
 /// 4.9 m behind it, lane centre `y`.
-pub(super) fn tires(x0: f64, v: f64, y: f64, t: i64) -> Vec<(u32, Side, f64, f64)> {
+pub(crate) fn tires(x0: f64, v: f64, y: f64, t: i64) -> Vec<(u32, Side, f64, f64)> {
     let dir = v.signum();
     let front = x0 + v * t as f64 * 1e-9;
     let mut out = Vec::new();
@@ -30,7 +30,7 @@ pub(super) fn tires(x0: f64, v: f64, y: f64, t: i64) -> Vec<(u32, Side, f64, f64
 /// A camera's message: it sees the tires on its side within its X range,
 /// with a deterministic error pattern of ±`noise` m.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn message(
+pub(crate) fn message(
     camera: &str,
     side: Side,
     range: (f64, f64),
@@ -91,20 +91,20 @@ pub(super) fn message(
 
 /// The merge with the stages the chain runs after it
 /// ([`crate::chain::complete`]): smoothing, then the systematic σ floor.
-pub(super) struct Run {
-    pub(super) merger: Merger,
+pub(crate) struct Run {
+    pub(crate) merger: Merger,
     smoother: Smoother,
     systematic_sigma_m: f64,
 }
 
 impl Run {
     /// The merge of `params`, smoothed with the default settings.
-    pub(super) fn new(params: MergeParams) -> Self {
+    pub(crate) fn new(params: MergeParams) -> Self {
         Self::with_smoothing(params, SmoothParams::default())
     }
 
     /// The merge of `params`, smoothed with `smooth`.
-    pub(super) fn with_smoothing(params: MergeParams, smooth: SmoothParams) -> Self {
+    pub(crate) fn with_smoothing(params: MergeParams, smooth: SmoothParams) -> Self {
         Self {
             smoother: Smoother::new(smooth, params.period_ns),
             systematic_sigma_m: params.systematic_sigma_m,
@@ -112,25 +112,25 @@ impl Run {
         }
     }
 
-    pub(super) fn push(&mut self, msg: &TiresMessage) {
+    pub(crate) fn push(&mut self, msg: &TiresMessage) {
         self.merger.push(msg);
     }
 
-    pub(super) fn poll(&mut self, now_ns: i64) -> Vec<Passage> {
+    pub(crate) fn poll(&mut self, now_ns: i64) -> Vec<Passage> {
         let done = self.merger.poll(now_ns);
         self.complete(done)
     }
 
-    pub(super) fn finish(&mut self) -> Vec<Passage> {
+    pub(crate) fn finish(&mut self) -> Vec<Passage> {
         let done = self.merger.finish();
         self.complete(done)
     }
 
-    pub(super) fn active(&self) -> usize {
+    pub(crate) fn active(&self) -> usize {
         self.merger.active()
     }
 
-    pub(super) fn take_dropped(&mut self) -> Vec<Dropped> {
+    pub(crate) fn take_dropped(&mut self) -> Vec<Dropped> {
         self.merger.take_dropped()
     }
 
@@ -143,13 +143,13 @@ impl Run {
 
 /// A truck as [`message`] takes it: (camera track, front X at time 0 (m),
 /// velocity along X (m/s), lane centre Y (m)).
-pub(super) type Truck = (u64, f64, f64, f64);
+pub(crate) type Truck = (u64, f64, f64, f64);
 
 /// A test camera: sees one side's tires within an X range (m), stamps its
 /// frames `delay_ns` after the frame times, with the ±`noise` m error
 /// pattern of [`message`] (default 1 cm).
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Cam<'a> {
+pub(crate) struct Cam<'a> {
     name: &'a str,
     side: Side,
     range: (f64, f64),
@@ -158,7 +158,7 @@ pub(super) struct Cam<'a> {
 }
 
 impl<'a> Cam<'a> {
-    pub(super) const fn new(name: &'a str, side: Side, range: (f64, f64)) -> Self {
+    pub(crate) const fn new(name: &'a str, side: Side, range: (f64, f64)) -> Self {
         Self {
             name,
             side,
@@ -169,30 +169,33 @@ impl<'a> Cam<'a> {
     }
 
     /// Frames stamped this long (ns) after the frame times.
-    pub(super) const fn delay(self, delay_ns: i64) -> Self {
+    pub(crate) const fn delay(self, delay_ns: i64) -> Self {
         Self { delay_ns, ..self }
     }
 
     /// The error pattern's size (m).
-    pub(super) const fn noise(self, noise: f64) -> Self {
+    pub(crate) const fn noise(self, noise: f64) -> Self {
         Self { noise, ..self }
     }
 
     /// The camera's message of frame `k` (at `k` [`FRAME`]s plus its delay).
-    pub(super) fn frame(&self, k: i64, trucks: &[Truck]) -> TiresMessage {
-        message(
+    pub(crate) fn frame(&self, k: i64, trucks: &[Truck]) -> TiresMessage {
+        let mut m = message(
             self.name,
             self.side,
             self.range,
             k * FRAME + self.delay_ns,
             trucks,
             self.noise,
-        )
+        );
+        m.frame = k as u64;
+        m.seq = Some(k as u64);
+        m
     }
 }
 
 /// Camera `cam`'s `frames` of `trucks`, pushed into `mg`.
-pub(super) fn push_frames(mg: &mut Run, cam: Cam, frames: std::ops::Range<i64>, trucks: &[Truck]) {
+pub(crate) fn push_frames(mg: &mut Run, cam: Cam, frames: std::ops::Range<i64>, trucks: &[Truck]) {
     for k in frames {
         mg.push(&cam.frame(k, trucks));
     }
@@ -200,7 +203,7 @@ pub(super) fn push_frames(mg: &mut Run, cam: Cam, frames: std::ops::Range<i64>, 
 
 /// One truck at 22 m/s seen by camera `a` for 60 frames but `lost`,
 /// smoothed with `smooth`.
-pub(super) fn one_camera_passage(
+pub(crate) fn one_camera_passage(
     params: MergeParams,
     smooth: SmoothParams,
     lost: std::ops::Range<i64>,
@@ -214,12 +217,12 @@ pub(super) fn one_camera_passage(
 }
 
 /// The trucks of the passing tests: (x0, v, y) of [`tires`].
-pub(super) const EAST: (f64, f64, f64) = (5.0, 16.0, -1.8);
-pub(super) const WEST: (f64, f64, f64) = (55.0, -16.0, 1.8);
+pub(crate) const EAST: (f64, f64, f64) = (5.0, 16.0, -1.8);
+pub(crate) const WEST: (f64, f64, f64) = (55.0, -16.0, 1.8);
 
 /// Frame `k` of [`EAST`] and [`WEST`] passing: camera "n" sees both
 /// (tracks 1, 2), camera "s" the trucks `s_tracks` (track, truck).
-pub(super) fn push_passing(mg: &mut Run, k: i64, s_tracks: &[(u64, (f64, f64, f64))]) {
+pub(crate) fn push_passing(mg: &mut Run, k: i64, s_tracks: &[(u64, (f64, f64, f64))]) {
     let trucks = [(1, EAST.0, EAST.1, EAST.2), (2, WEST.0, WEST.1, WEST.2)];
     mg.push(&Cam::new("n", Side::N, (0.0, 60.0)).frame(k, &trucks));
     let s: Vec<_> = s_tracks
@@ -235,7 +238,7 @@ pub(super) fn push_passing(mg: &mut Run, k: i64, s_tracks: &[(u64, (f64, f64, f6
 
 /// `p` is the passage of truck (x0, v, y) of [`tires`]: its speed
 /// within 0.2 m/s, every record within 3 cm.
-pub(super) fn assert_on_truth(p: &Passage, (x0, v, y): (f64, f64, f64)) {
+pub(crate) fn assert_on_truth(p: &Passage, (x0, v, y): (f64, f64, f64)) {
     assert!((p.velocity[0] - v).abs() < 0.2, "{:?}", p.velocity);
     for r in &p.records {
         let truth = tires(x0, v, y, r.time_ns);

@@ -1,5 +1,5 @@
 //! The merge against scripted trucks seen by scripted cameras.
 
 mod binding;
-mod kit;
+pub(crate) mod kit;
 mod passages;
