@@ -13,22 +13,19 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::path::PathBuf;
+use std::process::Command;
 use std::time::Duration;
 
 use deckwatch_aggregator::parquet::read_fused_parquet;
 use deckwatch_aggregator::score::{score, ScoreParams};
+use deckwatch_e2e::{tail, Rig};
 use deckwatch_proto::fused::read_fused;
 use deckwatch_proto::message::{
     fused_tires_key, fused_vehicles_key, FusedTiresMessage, PassageMessage,
 };
-use deckwatch_proto::stream::RecordedStream;
 use deckwatch_proto::truth::read_truth;
-use deckwatch_testkit::{
-    free_port, ort_library, render_scenario, run_ok, workspace_binary, workspace_root,
-    zenoh_loopback, KillOnDrop, Link,
-};
+use deckwatch_testkit::{run_ok, workspace_binary, zenoh_loopback, Link};
 
 /// Renders, replays and aggregates; returns what came out.
 fn run_t07_cameras_4_and_6() -> Outcome {
@@ -38,40 +35,16 @@ fn run_t07_cameras_4_and_6() -> Outcome {
 /// `scenario` on `cameras` through the chain; the score's coverage counts
 /// the truth frames with the vehicle wholly in `covered_x`.
 fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> Outcome {
-    let node = workspace_binary("deckwatch-node");
     let aggregator = workspace_binary("deckwatch-aggregator");
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("render");
-    render_scenario(scenario, cameras, &out);
-    let streams: Vec<PathBuf> = cameras
-        .iter()
-        .map(|c| out.join(format!("cam{c:02}")))
-        .collect();
-    let cams: Vec<_> = streams
-        .iter()
-        .map(|s| RecordedStream::open(s).unwrap().camera)
-        .collect();
-    let bridge = cams[0].bridge.clone();
-
-    let port = free_port();
+    let rig = Rig::render(scenario, cameras);
+    let (dir, out, bridge) = (&rig.dir, &rig.render, &rig.bridge);
     let agg_out = dir.path().join("agg");
-    let agg_cfg = dir.path().join("aggregator.toml");
-    let agg_toml = |out: &Path| {
-        format!(
-            "[aggregator]\nbridge = \"{bridge}\"\ncameras = [{}]\nout = \"{}\"\nrecord_messages = true\n[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n[log]\nformat = \"json\"\n",
-            cams.iter()
-                .map(|c| format!("\"{}\"", c.camera))
-                .collect::<Vec<_>>()
-                .join(", "),
-            out.display()
-        )
-    };
-    std::fs::write(&agg_cfg, agg_toml(&agg_out)).unwrap();
+    let agg_cfg = rig.aggregator_config("aggregator", &agg_out);
     // A subscriber to the aggregator's fused outputs, as a digital twin
     // would be: it connects to the aggregator like the nodes.
     let sub_cfg = {
         let mut c = zenoh::Config::default();
-        for (key, value) in zenoh_loopback(Link::Connect, port) {
+        for (key, value) in zenoh_loopback(Link::Connect, rig.port) {
             c.insert_json5(key, &value).unwrap();
         }
         c
@@ -79,62 +52,32 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
     use zenoh::Wait;
     let session = zenoh::open(sub_cfg).wait().unwrap();
     let fused_tires = session
-        .declare_subscriber(fused_tires_key(&bridge))
+        .declare_subscriber(fused_tires_key(bridge))
         .wait()
         .unwrap();
     let fused_vehicles = session
-        .declare_subscriber(fused_vehicles_key(&bridge))
+        .declare_subscriber(fused_vehicles_key(bridge))
         .wait()
         .unwrap();
     run_ok(Command::new(&aggregator).arg("check-config").arg(&agg_cfg));
-    // The log goes to a file: a pipe read only at the end could fill up.
     let agg_log = dir.path().join("aggregator.log");
-    let mut agg = KillOnDrop::spawn(
-        Command::new(&aggregator)
-            .args(["run", "--config"])
-            .arg(&agg_cfg)
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&agg_log).unwrap()),
-    );
-    let ort = ort_library();
-    let mut nodes = Vec::new();
-    let mut node_logs = Vec::new();
-    for (cam, stream) in cams.iter().zip(&streams) {
-        let cfg = dir.path().join(format!("node-{}.toml", cam.camera));
-        let log = dir.path().join(format!("node-{}.log", cam.camera));
-        std::fs::write(
-            &cfg,
-            format!(
-                "[node]\nbridge = \"{bridge}\"\ncamera = \"{}\"\n[models]\nvehicle = \"{}\"\ntire = \"{}\"\nonnxruntime = \"{}\"\n[zenoh]\nmode = \"peer\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\n[log]\nformat = \"json\"\n",
-                cam.camera,
-                workspace_root().join("models/vehicle-det.onnx").display(),
-                workspace_root().join("models/tire-seg.onnx").display(),
-                ort.display()
-            ),
-        )
-        .unwrap();
-        nodes.push(KillOnDrop::spawn(
-            Command::new(&node)
-                .args(["replay", "--pace", "fast", "--config"])
-                .arg(&cfg)
-                .arg("--stream")
-                .arg(stream)
-                .stdout(Stdio::null())
-                .stderr(std::fs::File::create(&log).unwrap()),
-        ));
-        node_logs.push((cam.camera.clone(), log));
-    }
+    let mut agg = rig.spawn_aggregator(&agg_cfg, &agg_log);
+    let node_logs: Vec<(String, PathBuf)> = rig
+        .cameras
+        .iter()
+        .map(|c| (c.clone(), dir.path().join(format!("node-{c}.log"))))
+        .collect();
+    let mut nodes: Vec<_> = (0..rig.cameras.len())
+        .map(|i| rig.spawn_node(i, &node_logs[i].1))
+        .collect();
     for (n, (camera, log)) in nodes.iter_mut().zip(&node_logs) {
         let status = n.wait_exit(Duration::from_secs(600));
-        if !status.success() {
-            let text = std::fs::read_to_string(log).unwrap_or_default();
-            let tail: Vec<&str> = text.lines().rev().take(20).collect();
-            panic!(
-                "node {camera} failed ({status}); the end of {}:\n{}",
-                log.display(),
-                tail.into_iter().rev().collect::<Vec<_>>().join("\n")
-            );
-        }
+        assert!(
+            status.success(),
+            "node {camera} failed ({status}); the end of {}:\n{}",
+            log.display(),
+            tail(log, 20)
+        );
     }
     // Let the last messages arrive, then stop the aggregator: it writes
     // what it holds.
@@ -150,8 +93,7 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
     // DECKWATCH_E2E_KEEP, `agg/messages.jsonl`); merged again offline, the
     // same points.
     let offline = dir.path().join("agg-offline");
-    let offline_cfg = dir.path().join("aggregator-offline.toml");
-    std::fs::write(&offline_cfg, agg_toml(&offline)).unwrap();
+    let offline_cfg = rig.aggregator_config("aggregator-offline", &offline);
     run_ok(
         Command::new(&aggregator)
             .args(["merge", "--config"])
@@ -223,7 +165,7 @@ fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> 
     eprintln!("{}\n{passages}", s.table());
     if std::env::var_os("DECKWATCH_E2E_KEEP").is_some() {
         // Diagnostic: keep the streams, configs and outputs.
-        eprintln!("kept {}", dir.keep().display());
+        eprintln!("kept {}", rig.dir.keep().display());
     }
     Outcome {
         fused: fused.len(),

@@ -29,6 +29,26 @@ use crate::config::AggregatorConfig;
 use crate::pipeline::{Pipeline, Report};
 use crate::sink::Publisher;
 
+/// How often the counts are logged.
+const STATUS_EVERY: Duration = Duration::from_secs(60);
+
+/// Logs the counts of `r` as `what`; what was dropped, per camera and
+/// cause.
+fn log_report(what: &str, r: &Report) {
+    let c = &r.counts;
+    tracing::info!(
+        messages = c.messages,
+        bad = c.bad_messages,
+        late = c.late_messages,
+        late_by_camera = ?c.late_by_camera,
+        duplicates_by_camera = ?r.duplicates,
+        passages = c.passages,
+        dropped = c.dropped,
+        records = c.records,
+        "{what}"
+    );
+}
+
 /// Messages journaled in one commit at most.
 const MAX_BATCH: usize = 512;
 
@@ -70,6 +90,7 @@ pub async fn run(
         let now =
             move |at: Instant| clock_ns + 1 + at.saturating_duration_since(start).as_nanos() as i64;
         let mut pinged = Instant::now();
+        let mut reported = Instant::now();
         loop {
             let stopping = s2.load(Ordering::Relaxed);
             let first = if stopping {
@@ -101,6 +122,10 @@ pub async fn run(
                 notify(&[NotifyState::Watchdog]);
                 pinged = Instant::now();
             }
+            if reported.elapsed() >= STATUS_EVERY {
+                log_report("status", &pipeline.report());
+                reported = Instant::now();
+            }
         }
         Ok(pipeline.report())
     });
@@ -121,14 +146,6 @@ pub async fn run(
         .close()
         .await
         .map_err(|e| anyhow!("closing the Zenoh session: {e}"))?;
-    tracing::info!(
-        messages = report.counts.messages,
-        bad = report.counts.bad_messages,
-        late = report.counts.late_messages,
-        passages = report.counts.passages,
-        dropped = report.counts.dropped,
-        records = report.counts.records,
-        "done"
-    );
+    log_report("done", &report);
     Ok(report)
 }

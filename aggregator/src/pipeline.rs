@@ -138,6 +138,23 @@ impl Pipeline {
             }),
             duplicates: BTreeMap::new(),
         };
+        if let Some(j) = &mut p.journal {
+            // What the files hold now is what the journal's entries wrote
+            // (a fresh journal: their headers, or an earlier run's output).
+            for (name, len) in p.files.lengths()? {
+                j.progress.lengths.entry(name).or_insert(len);
+            }
+            if let Some(r) = &mut p.recorder {
+                if !j.progress.lengths.contains_key(MESSAGES) {
+                    j.progress.lengths.insert(MESSAGES.into(), r.synced_len()?);
+                }
+            }
+            match p.chain.state().filter(|_| fresh) {
+                // The first state, with the vehicle ids it goes on from.
+                Some(s) => j.store.checkpoint(&s, &j.progress)?,
+                None => j.store.progress(&j.progress)?,
+            }
+        }
         let n = rec.entries.len();
         for e in rec.entries {
             let out = match e {
@@ -381,6 +398,7 @@ mod tests {
 
     use super::*;
     use crate::merge::tests::kit::{Cam, Truck};
+    use crate::sink::PASSAGES_HEADER;
 
     /// Two cameras facing each other over x 0–60 m; two trucks 7 s apart;
     /// 300 frames, the last marked as the end of each stream.
@@ -463,7 +481,8 @@ mod tests {
                 feed(&mut p, &msgs[..stop]);
                 sent = stop;
                 drop(p);
-                if stop == 331 {
+                // A write torn by the stop.
+                {
                     use std::io::Write;
                     let mut f = std::fs::OpenOptions::new()
                         .append(true)
@@ -490,5 +509,31 @@ mod tests {
                 assert!(got[k] == *v, "stops {stops:?}: {} differs", k.display());
             }
         }
+    }
+
+    #[test]
+    fn output_found_without_a_journal_is_kept_and_its_vehicle_ids_go_on() {
+        let msgs = messages();
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        std::fs::create_dir_all(&out).unwrap();
+        let old_passages =
+            format!("{PASSAGES_HEADER}\n7,dump_truck,E,C,C,1,2,22.000,3,3.8;1.3,a;b,10\n");
+        std::fs::write(out.join("passages.csv"), &old_passages).unwrap();
+        let (mut p, _) = Pipeline::open(&config(&out)).unwrap();
+        feed(&mut p, &msgs[..300]);
+        drop(p);
+        let (mut p, _) = Pipeline::open(&config(&out)).unwrap();
+        feed(&mut p, &msgs);
+        drop(p);
+        let text = std::fs::read_to_string(out.join("passages.csv")).unwrap();
+        assert!(text.starts_with(&old_passages), "{text}");
+        let ids: Vec<&str> = text
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').next())
+            .collect();
+        assert_eq!(ids, ["7", "8", "9"]);
+        assert!(out.join("passages/vehicle-9.parquet").is_file());
     }
 }

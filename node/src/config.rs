@@ -16,7 +16,7 @@
 //! | `[capture]` | the live camera back-end (`v4l2`, `libcamera`) |
 //! | `[clock]` | gpsd address and the clock model's settings |
 //! | `[zenoh]` | a Zenoh config file plus inline overrides ([`Link`]) |
-//! | `[publish]` | how long to wait for a subscriber, the live backlog, the status period |
+//! | `[publish]` | how long to wait for a subscriber, the live backlog and its spool, resending, the status period |
 //! | `[queue]`, `[log]`, `[record]` | queue size, log format and summary period, recording bitrate |
 
 use std::path::{Path, PathBuf};
@@ -250,6 +250,9 @@ impl NodeConfig {
         if let Some(p) = cfg.zenoh.config.as_mut() {
             resolve(p);
         }
+        if let Some(p) = cfg.publish.spool.as_mut() {
+            resolve(p);
+        }
         cfg.validate()?;
         if let Some(p) = &cfg.node.camera_config {
             let cam = cfg.camera_at(p)?;
@@ -420,6 +423,8 @@ impl NodeConfig {
                 self.publish.wait_for_subscriber_s,
             ),
             ("publish.status_every_s", self.publish.status_every_s),
+            ("publish.resend_after_s", self.publish.resend_after_s),
+            ("publish.max_age_s", self.publish.max_age_s),
             ("log.summary_every_s", self.log.summary_every_s),
         ] {
             if !(v.is_finite() && v > 0.0) {

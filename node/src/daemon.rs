@@ -8,9 +8,15 @@
 //! and processing (frames out of the queue through the pipeline's
 //! [`Perception`] into the [`Outbox`]) — until the stream ends or `shutdown`
 //! resolves. On shutdown capture stops, the queue is drained, the last
-//! messages are sent and the Zenoh session is closed; the processing loop
-//! pings the systemd watchdog. [`record`] writes a stream in the project's
-//! format from the live camera.
+//! messages are sent and the Zenoh session is closed, all within
+//! [`STOP_TIMEOUT`] (the daemon then exits without a thread that has not
+//! ended, with an error naming it); the processing loop pings the systemd
+//! watchdog. Either thread ending closes the queue: when processing ends
+//! (a failure, such as no subscriber within `wait_for_subscriber_s`),
+//! capture stops within [`CAPTURE_STOP`] and `run` returns processing's
+//! error; when capture ends, processing drains the queue. Frames the source
+//! skipped or lacked are counted in the [`RunReport`]. [`record`] writes a
+//! stream in the project's format from the live camera.
 
 use std::future::Future;
 use std::io::Write;
@@ -20,7 +26,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
-use deckwatch_proto::message::{status_key, tires_key, MappingInfo, StageTimings, StatusMessage};
+use deckwatch_proto::message::{
+    status_key, tires_key, MappingInfo, StageTimings, StatusMessage, TiresMessage,
+};
 use deckwatch_proto::service::{notify, NotifyState};
 use deckwatch_proto::stream::{index_line, write_stream_metadata, ClockSource, INDEX_HEADER};
 use deckwatch_proto::{CameraConfig, IndexRecord, StreamManifest, SyncState};
@@ -35,7 +43,8 @@ use crate::detect::onnx::{Runtime, YoloModel};
 use crate::detect::yolo::Task;
 use crate::frame::Frame;
 use crate::pipeline::{DeckStage, Mapped, Perception, Pipeline};
-use crate::publish::{Hold, Outbox};
+use crate::publish::{Acks, Hold, Outbox};
+use crate::spool::Spool;
 use deckwatch_proto::transport::zenoh_config;
 
 /// How a replay is paced.
@@ -62,6 +71,10 @@ pub struct RunReport {
     pub frames_in: u64,
     pub frames_out: u64,
     pub frames_dropped: u64,
+    /// Frames the source skipped: they could not be decoded or read.
+    pub frames_skipped: u64,
+    /// Frames of a recording's index beyond the end of its video.
+    pub frames_missing: u64,
     pub frames_static: u64,
     pub messages_sent: u64,
     pub publish_dropped: u64,
@@ -131,7 +144,53 @@ fn open_live(cfg: &NodeConfig, cam: &CameraConfig) -> Result<Box<dyn Capture>> {
 #[derive(Default)]
 struct Counters {
     frames_in: AtomicU64,
+    frames_skipped: AtomicU64,
+    frames_missing: AtomicU64,
     stop: AtomicBool,
+}
+
+impl Counters {
+    fn losses(&self, capture: &dyn Capture) {
+        let l = capture.losses();
+        self.frames_skipped.store(l.skipped, Ordering::Relaxed);
+        self.frames_missing.store(l.missing, Ordering::Relaxed);
+    }
+}
+
+/// How long a stop request (SIGTERM) leaves the threads to drain the
+/// queue, send the last messages and end; then the daemon exits without
+/// them, with an error. Well under the units' `TimeoutStopSec` (20 s), so
+/// that systemd never has to kill the node.
+pub const STOP_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// How long capture may take to notice that processing has ended (its next
+/// push into the closed queue fails, a paced wait ends at once).
+pub const CAPTURE_STOP: Duration = Duration::from_secs(1);
+
+/// How long closing the Zenoh session may take at the end.
+const SESSION_CLOSE: Duration = Duration::from_millis(500);
+
+/// Moves `deadline` to `after` from now, unless it is sooner already.
+fn tighten(deadline: &mut Option<(Instant, String)>, after: Duration, since: &str) {
+    let at = Instant::now() + after;
+    if deadline.as_ref().is_none_or(|(d, _)| at < *d) {
+        *deadline = Some((at, format!("{} s of {since}", after.as_secs_f64())));
+    }
+}
+
+/// The result of `thread` if it has ended (taking it), `None` while it runs.
+fn finished<T>(
+    thread: &mut Option<std::thread::JoinHandle<Result<T>>>,
+    name: &str,
+) -> Option<Result<T>> {
+    if !thread.as_ref()?.is_finished() {
+        return None;
+    }
+    let h = thread.take()?;
+    Some(
+        h.join()
+            .unwrap_or_else(|_| Err(anyhow!("the {name} thread panicked"))),
+    )
 }
 
 struct Period {
@@ -227,8 +286,23 @@ pub async fn run(
             n: cfg.publish.backlog,
         },
     };
-    let outbox = Outbox::declare(&session, &tires_key(&bridge, &cam_id), hold)?;
-    let status = Outbox::declare(&session, &status_key(&bridge, &cam_id), Hold::Live { n: 1 })?;
+    let acks = Acks::subscribe(
+        &session,
+        &bridge,
+        &cam_id,
+        Duration::from_secs_f64(cfg.publish.resend_after_s),
+    )?;
+    let mut outbox = Outbox::declare(&session, &tires_key(&bridge, &cam_id), hold, Some(acks))?;
+    if let (Source::Live, Some(dir)) = (&source, &cfg.publish.spool) {
+        let (spool, held) = Spool::open(dir, &cam_id)?;
+        outbox = outbox.with_spool(spool, held, Duration::from_secs_f64(cfg.publish.max_age_s));
+    }
+    let status = Outbox::declare(
+        &session,
+        &status_key(&bridge, &cam_id),
+        Hold::Live { n: 1 },
+        None,
+    )?;
     notify(&[NotifyState::Ready]);
     tracing::info!(key = %tires_key(&bridge, &cam_id), mode, "ready");
 
@@ -254,14 +328,16 @@ pub async fn run(
             .name("capture".into())
             .spawn(move || capture_loop(capture, deck, &q, &c, clock.as_ref().as_ref(), pace))?
     };
-    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
     let processing_thread = {
         let (q, c, clock) = (queue.clone(), counters.clone(), clock.clone());
         let cfg = cfg.clone();
         std::thread::Builder::new()
             .name("process".into())
             .spawn(move || {
-                let r = process_loop(
+                let mut outbox = outbox;
+                let stop = c.clone();
+                outbox.stop_when(move || stop.stop.load(Ordering::Relaxed));
+                process_loop(
                     perception,
                     &q,
                     &c,
@@ -270,48 +346,106 @@ pub async fn run(
                     clock.as_ref().as_ref(),
                     &cfg,
                     mode,
-                );
-                let _ = done_tx.send(());
-                r
+                )
             })?
     };
 
     tokio::pin!(shutdown);
-    tokio::select! {
-        _ = &mut shutdown => {
-            tracing::info!("shutting down: draining the queue");
-            notify(&[NotifyState::Stopping]);
-            counters.stop.store(true, Ordering::Relaxed);
+    let mut capture_thread = Some(capture_thread);
+    let mut processing_thread = Some(processing_thread);
+    let mut capture_result: Option<Result<()>> = None;
+    let mut processing_result: Option<Result<RunReport>> = None;
+    // By when the threads must have ended, and since what.
+    let mut deadline: Option<(Instant, String)> = None;
+    let mut stopping = false;
+    while capture_thread.is_some() || processing_thread.is_some() {
+        tokio::select! {
+            () = &mut shutdown, if !stopping => {
+                stopping = true;
+                tracing::info!("shutting down: draining the queue");
+                notify(&[NotifyState::Stopping]);
+                counters.stop.store(true, Ordering::Relaxed);
+                queue.close();
+                tighten(&mut deadline, STOP_TIMEOUT, "the stop request");
+            }
+            () = tokio::time::sleep(Duration::from_millis(20)) => {}
         }
-        _ = done_rx => {}
+        if let Some(r) = finished(&mut processing_thread, "processing") {
+            // However processing ended, capture has no one to deliver to.
+            queue.close();
+            processing_result = Some(r);
+            tighten(&mut deadline, CAPTURE_STOP, "the end of processing");
+        }
+        if let Some(r) = finished(&mut capture_thread, "capture") {
+            // Processing drains what is left (also after a panic).
+            queue.close();
+            capture_result = Some(r);
+        }
+        if deadline
+            .as_ref()
+            .is_some_and(|(at, _)| Instant::now() >= *at)
+        {
+            break;
+        }
     }
-    let joined = tokio::task::spawn_blocking(move || {
-        let cap = capture_thread.join();
-        let proc = processing_thread.join();
-        (cap, proc)
-    })
-    .await
-    .context("joining the threads")?;
-    let capture_result = joined
-        .0
-        .map_err(|_| anyhow!("the capture thread panicked"))?;
-    let report = joined
-        .1
-        .map_err(|_| anyhow!("the processing thread panicked"))??;
-    // Let the last batches leave before the session goes.
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    session
-        .close()
-        .await
-        .map_err(|e| anyhow!("closing the Zenoh session: {e}"))?;
+    let late: Vec<&str> = [
+        capture_thread.as_ref().map(|_| "capture"),
+        processing_thread.as_ref().map(|_| "processing"),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    let late = (!late.is_empty()).then(|| {
+        let since = deadline.as_ref().map_or("", |(_, since)| since.as_str());
+        anyhow!(
+            "the {} thread did not end within {since}; exiting without it",
+            late.join(" and ")
+        )
+    });
+    if matches!(processing_result, Some(Ok(_))) {
+        // Let the last batches leave before the session goes.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    match tokio::time::timeout(SESSION_CLOSE, session.close()).await {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => tracing::warn!(error = %e, "closing the Zenoh session"),
+        Err(_) => tracing::warn!(
+            seconds = SESSION_CLOSE.as_secs_f64(),
+            "the Zenoh session did not close in time"
+        ),
+    }
     if let Ok(Some(c)) = Arc::try_unwrap(clock) {
         c.stop();
     }
-    capture_result?;
+    // The first cause wins: processing's error, capture's, then a thread
+    // that did not end; the others are logged as warnings.
+    let mut errors: Vec<anyhow::Error> = Vec::new();
+    let report = match processing_result {
+        Some(Ok(r)) => Some(r),
+        Some(Err(e)) => {
+            errors.push(e);
+            None
+        }
+        None => None,
+    };
+    if let Some(Err(e)) = capture_result {
+        errors.push(e);
+    }
+    errors.extend(late);
+    let mut errors = errors.into_iter();
+    if let Some(first) = errors.next() {
+        for e in errors {
+            tracing::warn!(error = format!("{e:#}"), "also");
+        }
+        return Err(first);
+    }
+    let report = report.ok_or_else(|| anyhow!("the processing thread gave no report"))?;
     tracing::info!(
         frames_in = report.frames_in,
         frames_out = report.frames_out,
         dropped = report.frames_dropped,
+        skipped = report.frames_skipped,
+        missing = report.frames_missing,
         static_frames = report.frames_static,
         sent = report.messages_sent,
         seconds = report.seconds,
@@ -331,6 +465,9 @@ fn stamp(f: &mut Frame, clock: Option<&Clock>) {
     }
 }
 
+/// Reads frames into the queue until the source ends, a stop is asked for
+/// or the queue is closed (processing has ended). Closes the queue when it
+/// ends, so processing drains what is left.
 fn capture_loop(
     mut capture: Box<dyn Capture>,
     mut deck: DeckStage,
@@ -342,10 +479,12 @@ fn capture_loop(
     let start = Instant::now();
     let mut first: Option<i64> = None;
     let result = loop {
-        if counters.stop.load(Ordering::Relaxed) {
+        if counters.stop.load(Ordering::Relaxed) || queue.is_closed() {
             break Ok(());
         }
-        let mut f = match capture.next_frame() {
+        let next = capture.next_frame();
+        counters.losses(capture.as_ref());
+        let mut f = match next {
             Ok(Some(f)) => f,
             Ok(None) => break Ok(()),
             Err(e) => break Err(anyhow!(e).context("capture")),
@@ -354,8 +493,8 @@ fn capture_loop(
             let c0 = *first.get_or_insert(f.capture_ns);
             let due = Duration::from_nanos((f.capture_ns - c0).max(0) as u64);
             let now = start.elapsed();
-            if due > now {
-                std::thread::sleep(due - now);
+            if due > now && queue.wait_closed(due - now) {
+                break Ok(());
             }
         }
         stamp(&mut f, clock);
@@ -368,6 +507,7 @@ fn capture_loop(
             break Ok(());
         }
     };
+    counters.losses(capture.as_ref());
     queue.close();
     result
 }
@@ -401,12 +541,18 @@ fn process_loop(
     let status_every = Duration::from_secs_f64(cfg.publish.status_every_s);
     let mut last_summary = Instant::now();
     let mut first_frame: Option<Instant> = None;
+    let seq_base = stream_seq_base(mode);
+    // A replay holds each message back one frame, to mark the last.
+    let mut held: Option<TiresMessage> = None;
     let result: Result<()> = (|| {
         while let Some((f, mapped)) = queue.pop() {
             first_frame.get_or_insert_with(Instant::now);
-            let msg = perception
+            let mut msg = perception
                 .process(&f, mapped)
                 .with_context(|| format!("frame {}", f.frame))?;
+            if let Some(base) = seq_base {
+                msg.seq = Some(base | report.frames_out);
+            }
             report.frames_out += 1;
             if msg.static_deck {
                 report.frames_static += 1;
@@ -414,7 +560,13 @@ fn process_loop(
             period.add(&msg.timings_ms);
             vehicles_in_view = msg.vehicles.len() as u32;
             last_mapping = Some(msg.mapping.clone());
-            outbox.put(msg.encode())?;
+            if mode == "replay" {
+                if let Some(m) = held.replace(msg) {
+                    outbox.put(m.sequence(), m.encode())?;
+                }
+            } else {
+                outbox.put(msg.sequence(), msg.encode())?;
+            }
             if last_watchdog.elapsed() >= Duration::from_secs(1) {
                 notify(&[NotifyState::Watchdog]);
                 last_watchdog = Instant::now();
@@ -433,7 +585,7 @@ fn process_loop(
                     vehicles_in_view,
                 );
                 if due_status {
-                    status_box.put(s.encode())?;
+                    status_box.put(0, s.encode())?;
                     last_status = Instant::now();
                 }
                 if due_summary {
@@ -443,11 +595,29 @@ fn process_loop(
                 }
             }
         }
-        outbox.flush()?;
+        let stopped = counters.stop.load(Ordering::Relaxed);
+        if let Some(mut m) = held.take() {
+            // The recording's end, not a stop.
+            m.end_of_stream = !stopped;
+            outbox.put(m.sequence(), m.encode())?;
+        }
+        // Wait for the acknowledgements: a replay all of them (what is not
+        // acknowledged is not known to be merged), a stop or a live node
+        // a moment (it is sent again at the next start).
+        if mode == "replay" && !stopped {
+            outbox.drain(Duration::from_secs_f64(cfg.publish.wait_for_subscriber_s))?;
+        } else if let Err(e) = outbox.drain(Duration::from_secs(2)) {
+            tracing::warn!(error = %e, "stopping with messages not acknowledged");
+        }
+        outbox.sync()?;
         Ok(())
     })();
-    // Whatever happened, say what was done.
+    // Whatever happened, capture has no one to deliver to now.
+    queue.close();
+    // Say what was done.
     report.frames_in = counters.frames_in.load(Ordering::Relaxed);
+    report.frames_skipped = counters.frames_skipped.load(Ordering::Relaxed);
+    report.frames_missing = counters.frames_missing.load(Ordering::Relaxed);
     report.frames_dropped = queue.dropped();
     report.messages_sent = outbox.sent;
     report.publish_dropped = outbox.dropped;
@@ -462,8 +632,23 @@ fn process_loop(
         vehicles_in_view,
     );
     log_summary(&s);
-    let _ = status_box.put(s.encode());
+    let _ = status_box.put(0, s.encode());
     result.map(|()| report)
+}
+
+/// The base of a live node's sequence numbers ([`TiresMessage::seq`]):
+/// the start time (Unix s) in the high 32 bits, the messages counted in
+/// the low, so numbers are never reused across restarts (the clock does
+/// not run back between them) and are consecutive within a run. A replay
+/// numbers by frame (`None`): a replay started again sends the same
+/// numbers, and the aggregator drops what it has.
+fn stream_seq_base(mode: &str) -> Option<u64> {
+    (mode == "live").then(|| {
+        let s = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        (s & 0xffff_ffff) << 32
+    })
 }
 
 /// What the status message and the summary line are made of, besides

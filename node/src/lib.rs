@@ -36,5 +36,6 @@ pub mod logging;
 pub mod motion;
 pub mod pipeline;
 pub mod publish;
+pub mod spool;
 pub mod tires;
 pub mod track;

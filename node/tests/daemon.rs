@@ -135,6 +135,14 @@ fn replay_publishes_every_frame_in_order_with_the_library_pipelines_tire_points(
 
     let lib = library_messages(&config, stream);
     assert_eq!(lib.len(), got.len());
+    // Each message numbered by its frame; the last says the stream ended.
+    let ends: Vec<bool> = got.iter().map(|m| m.end_of_stream).collect();
+    assert_eq!(ends.iter().filter(|e| **e).count(), 1);
+    assert_eq!(ends.last(), Some(&true));
+    assert!(got.iter().all(|m| m.seq == Some(m.frame)));
+    if let Some(m) = got.last_mut() {
+        m.end_of_stream = false;
+    }
     let mut tires = 0;
     for (a, b) in got.into_iter().zip(lib) {
         tires += b.vehicles.iter().map(|v| v.tires.len()).sum::<usize>();

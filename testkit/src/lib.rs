@@ -206,10 +206,11 @@ impl Drop for KillOnDrop {
 }
 
 /// The job `deckwatch-sim render` runs with its defaults: seed 1, default
-/// sway, 1280×720, the default look, 8 Mbit/s, no PNGs.
+/// sway, 1280×720, the default look, 8 Mbit/s, no PNGs. `scenario`: a
+/// preset's name or a scenario file.
 pub fn default_job(scenario: &str, cameras: Vec<u32>, out: &Path, threads: usize) -> RenderJob {
     RenderJob {
-        scenario: Scenario::preset(scenario).unwrap_or_else(|| panic!("no preset {scenario:?}")),
+        scenario: Scenario::resolve(scenario).unwrap_or_else(|e| panic!("{scenario:?}: {e}")),
         cameras,
         seed: 1,
         sway_deg: DEFAULT_SWAY_DEG,
@@ -231,7 +232,7 @@ pub fn render_stream(scenario: &str, camera: u32, dir: &Path) {
         .unwrap_or_else(|e| panic!("rendering {scenario} camera {camera}: {e:#}"));
 }
 
-/// Renders preset `scenario` on `cameras` into `out` as `deckwatch-sim
+/// Renders `scenario` (a preset, or a scenario file) on `cameras` into `out` as `deckwatch-sim
 /// render` does: `truth.csv` (and the 12-column tables) in `out`, each
 /// camera's stream in `out/camNN/`; two cameras at a time.
 pub fn render_scenario(scenario: &str, cameras: &[u32], out: &Path) {

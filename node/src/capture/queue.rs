@@ -3,7 +3,10 @@
 //! [`Policy::NewestWins`] (live): a push into a full queue drops the oldest
 //! frame and counts it, so capture never waits on inference.
 //! [`Policy::Block`] (replay): a push into a full queue waits, so no frame
-//! is lost. Closing the queue lets the consumer drain what is left.
+//! is lost. Either side may close the queue: pushes then return `false` at
+//! once (a producer waiting on a full queue included), pops drain what is
+//! left. So a producer learns that its consumer is gone, and a consumer
+//! that its producer is done.
 
 use std::collections::VecDeque;
 use std::sync::{Condvar, Mutex};
@@ -91,10 +94,34 @@ impl<T> FrameQueue<T> {
         }
     }
 
-    /// No more pushes; pops drain what is left.
+    /// No more pushes; pops drain what is left. Wakes every waiter.
     pub fn close(&self) {
         self.lock().closed = true;
         self.changed.notify_all();
+    }
+
+    /// Whether the queue was closed.
+    pub fn is_closed(&self) -> bool {
+        self.lock().closed
+    }
+
+    /// Waits up to `timeout` for the queue to be closed; returns whether it
+    /// is.
+    pub fn wait_closed(&self, timeout: std::time::Duration) -> bool {
+        let deadline = std::time::Instant::now() + timeout;
+        let mut g = self.lock();
+        while !g.closed {
+            let now = std::time::Instant::now();
+            if now >= deadline {
+                break;
+            }
+            g = self
+                .changed
+                .wait_timeout(g, deadline - now)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+        g.closed
     }
 
     pub fn len(&self) -> usize {
@@ -125,6 +152,20 @@ mod tests {
         q.close();
         assert_eq!((q.pop(), q.pop(), q.pop()), (Some(3), Some(4), None));
         assert!(!q.push(9));
+    }
+
+    #[test]
+    fn closing_releases_a_producer_waiting_on_a_full_queue() {
+        let q = Arc::new(FrameQueue::new(1, Policy::Block));
+        assert!(q.push(0));
+        let p = q.clone();
+        let producer = std::thread::spawn(move || p.push(1));
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert!(!q.wait_closed(std::time::Duration::from_millis(10)));
+        q.close();
+        assert!(!producer.join().expect("producer"), "the push fails");
+        assert!(q.wait_closed(std::time::Duration::ZERO));
+        assert_eq!((q.pop(), q.pop()), (Some(0), None));
     }
 
     #[test]

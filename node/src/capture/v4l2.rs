@@ -9,6 +9,11 @@
 //! Times: V4L2 stamps buffers with `CLOCK_MONOTONIC`; the frame's host time
 //! (the clock the GPS model disciplines) is the realtime clock now minus
 //! the buffer's age on the monotonic clock.
+//!
+//! A frame that cannot be read (a failed dequeue, a short buffer) is
+//! skipped: counted, logged once per run ([`Skips`]), and its number is not
+//! reused; after a failed dequeue the next waits a frame's time.
+//! [`MAX_FAILURES`] failures in a row are an error: the camera is gone.
 
 use std::path::{Path, PathBuf};
 
@@ -19,7 +24,7 @@ use v4l::io::traits::CaptureStream;
 use v4l::video::Capture as _;
 use v4l::{Device, FourCC};
 
-use super::{Capture, CaptureError};
+use super::{Capture, CaptureError, Losses, Skips};
 use crate::frame::Frame;
 
 fn ns(t: rustix::time::Timespec) -> i64 {
@@ -55,6 +60,9 @@ enum Pixels {
     Rgb3,
 }
 
+/// Failures to read a frame in a row after which capture fails.
+pub const MAX_FAILURES: u32 = 30;
+
 /// An open V4L2 device, streaming.
 pub struct V4l2 {
     path: PathBuf,
@@ -64,6 +72,9 @@ pub struct V4l2 {
     height: u32,
     fps: f64,
     frame: u64,
+    skips: Skips,
+    /// Failures to read a frame since the last frame read.
+    failures: u32,
 }
 
 impl V4l2 {
@@ -111,6 +122,8 @@ impl V4l2 {
             height,
             fps,
             frame: 0,
+            skips: Skips::new(device.display().to_string()),
+            failures: 0,
         })
     }
 }
@@ -125,37 +138,70 @@ impl Capture for V4l2 {
     }
 
     fn next_frame(&mut self) -> Result<Option<Frame>, CaptureError> {
-        let (buf, meta) = self.stream.next().map_err(|e| CaptureError::Source {
-            path: self.path.display().to_string(),
-            message: format!("capture: {e}"),
-        })?;
-        let (w, h) = (self.width as usize, self.height as usize);
-        let mut rgb = vec![0u8; w * h * 3];
-        let used = (meta.bytesused as usize).min(buf.len());
-        match self.pixels {
-            Pixels::Yuyv if used >= w * h * 2 => yuyv_to_rgb(&buf[..w * h * 2], w, h, &mut rgb),
-            Pixels::Rgb3 if used >= w * h * 3 => rgb.copy_from_slice(&buf[..w * h * 3]),
-            _ => {
+        loop {
+            let k = self.frame;
+            let (w, h) = (self.width as usize, self.height as usize);
+            let failure = match self.stream.next() {
+                Err(e) => {
+                    // Give the device a frame's time before asking again.
+                    std::thread::sleep(std::time::Duration::from_secs_f64(1.0 / self.fps.max(1.0)));
+                    format!("capture: {e}")
+                }
+                Ok((buf, meta)) => {
+                    let mut rgb = vec![0u8; w * h * 3];
+                    let used = (meta.bytesused as usize).min(buf.len());
+                    let read = match self.pixels {
+                        Pixels::Yuyv if used >= w * h * 2 => {
+                            yuyv_to_rgb(&buf[..w * h * 2], w, h, &mut rgb);
+                            true
+                        }
+                        Pixels::Rgb3 if used >= w * h * 3 => {
+                            rgb.copy_from_slice(&buf[..w * h * 3]);
+                            true
+                        }
+                        _ => false,
+                    };
+                    if read {
+                        let mono = meta.timestamp.sec * 1_000_000_000 + meta.timestamp.usec * 1_000;
+                        let age = ns(clock_gettime(ClockId::Monotonic)) - mono;
+                        let host = ns(clock_gettime(ClockId::Realtime)) - age.max(0);
+                        self.frame += 1;
+                        self.failures = 0;
+                        self.skips.end_run();
+                        return Ok(Some(Frame {
+                            frame: k,
+                            width: self.width,
+                            height: self.height,
+                            rgb,
+                            capture_ns: mono,
+                            host_ns: Some(host),
+                            gps: None,
+                        }));
+                    }
+                    format!("short buffer ({used} bytes)")
+                }
+            };
+            self.frame += 1;
+            self.failures += 1;
+            if self.failures >= MAX_FAILURES {
+                self.skips.end_run();
                 return Err(CaptureError::Source {
                     path: self.path.display().to_string(),
-                    message: format!("frame {}: short buffer ({used} bytes)", self.frame),
-                })
+                    message: format!(
+                        "frame {k}: {failure}; {} frames in a row could not be read",
+                        self.failures
+                    ),
+                });
             }
+            self.skips.skip(k, k, || failure);
         }
-        let mono = meta.timestamp.sec * 1_000_000_000 + meta.timestamp.usec * 1_000;
-        let age = ns(clock_gettime(ClockId::Monotonic)) - mono;
-        let host = ns(clock_gettime(ClockId::Realtime)) - age.max(0);
-        let f = Frame {
-            frame: self.frame,
-            width: self.width,
-            height: self.height,
-            rgb,
-            capture_ns: mono,
-            host_ns: Some(host),
-            gps: None,
-        };
-        self.frame += 1;
-        Ok(Some(f))
+    }
+
+    fn losses(&self) -> Losses {
+        Losses {
+            skipped: self.skips.total(),
+            missing: 0,
+        }
     }
 }
 
