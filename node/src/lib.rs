@@ -36,6 +36,7 @@ pub mod logging;
 pub mod motion;
 pub mod pipeline;
 pub mod publish;
+pub mod record;
 pub mod spool;
 pub mod tires;
 pub mod track;

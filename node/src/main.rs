@@ -136,9 +136,14 @@ fn main() -> ExitCode {
                     .filter(|d| d.is_finite() && *d > 0.0)
                     .map(Duration::from_secs_f64);
                 report(
-                    daemon::record(cfg, out, d, deckwatch_proto::service::signals())
-                        .await
-                        .map(|_| ()),
+                    deckwatch_node::record::record(
+                        cfg,
+                        out,
+                        d,
+                        deckwatch_proto::service::signals(),
+                    )
+                    .await
+                    .map(|_| ()),
                 )
             }
             None => {

@@ -14,8 +14,9 @@ use deckwatch_node::capture::replay::Replay;
 use deckwatch_node::capture::Capture;
 use deckwatch_node::clock::Clock;
 use deckwatch_node::config::NodeConfig;
-use deckwatch_node::daemon::{load_models, record_frames};
+use deckwatch_node::daemon::load_models;
 use deckwatch_node::pipeline::Pipeline;
+use deckwatch_node::record::record_frames;
 use deckwatch_proto::message::{status_key, tires_key, StageTimings, StatusMessage, TiresMessage};
 use deckwatch_proto::stream::{ClockSource, RecordedStream};
 use deckwatch_testkit::{
@@ -394,6 +395,12 @@ fn the_deploy_template_is_a_valid_config() {
     let mut cfg2 = cfg.clone();
     cfg2.zenoh.mode = None;
     cfg2.zenoh.connect.clear();
+    // The one value the template sets that has no default: where the
+    // spool lives (a path of the installation).
+    assert_eq!(
+        cfg2.publish.spool.take().as_deref(),
+        Some(std::path::Path::new("/var/lib/deckwatch/spool"))
+    );
     assert_eq!(cfg2, defaults);
     deckwatch_proto::transport::zenoh_config(&cfg.zenoh).unwrap();
 }

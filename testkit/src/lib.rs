@@ -21,6 +21,9 @@
 //!   into a directory, as the node replays it.
 //! - [`render_scenario`]: a preset on several cameras with its truth tables,
 //!   as `deckwatch-sim render` writes it.
+//! - [`messages`]: scripted camera messages of trucks, without rendering.
+
+pub mod messages;
 
 use std::ffi::OsStr;
 use std::ops::{Deref, DerefMut};
