@@ -17,11 +17,10 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use deckwatch_e2e::{tail, Rig};
+use deckwatch_e2e::{outputs, tail, Rig};
 use deckwatch_testkit::KillOnDrop;
 
 /// The two-truck scenario.
@@ -48,25 +47,6 @@ enum Fault {
     KillNode,
     StopAggregator,
     TakeAwayPassages,
-}
-
-/// Every file under `out` but the journal and the recording of the
-/// messages (their order is the network's), by path below `out`.
-fn outputs(out: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    for dir in [out.to_path_buf(), out.join("passages")] {
-        for e in std::fs::read_dir(&dir).unwrap() {
-            let p = e.unwrap().path();
-            let name = p.file_name().unwrap().to_string_lossy().into_owned();
-            if p.is_file() && name != "journal.redb" && name != "messages.jsonl" {
-                files.insert(
-                    p.strip_prefix(out).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    files
 }
 
 /// Lines in `path` (0 while it does not exist).

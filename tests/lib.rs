@@ -141,3 +141,26 @@ pub fn tail(path: &Path, n: usize) -> String {
     let lines: Vec<&str> = text.lines().collect();
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
+
+/// Every output file under an aggregator's `out` but its journal and its
+/// recording of the messages (their order is the network's), by path
+/// below `out`: what two runs must agree on byte for byte.
+pub fn outputs(out: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    for dir in [out.to_path_buf(), out.join("passages")] {
+        let entries = std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+        for e in entries {
+            let p = e.expect("a directory entry").path();
+            let name = p
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned();
+            if p.is_file() && name != "journal.redb" && name != "messages.jsonl" {
+                let bytes = std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                files.insert(p.strip_prefix(out).unwrap_or(&p).to_path_buf(), bytes);
+            }
+        }
+    }
+    files
+}

@@ -16,11 +16,11 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use deckwatch_e2e::outputs;
 use deckwatch_node::publish::{Acks, Hold, Outbox};
 use deckwatch_node::spool::Spool;
 use deckwatch_proto::message::tires_key;
@@ -143,23 +143,6 @@ fn spawn_camera(i: usize, port: u16, frames: u64, gps0: i64, t0: i64, dir: &Path
             .stdout(Stdio::null())
             .stderr(Stdio::inherit()),
     )
-}
-
-fn outputs(out: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    for dir in [out.to_path_buf(), out.join("passages")] {
-        for e in std::fs::read_dir(&dir).unwrap() {
-            let p = e.unwrap().path();
-            let name = p.file_name().unwrap().to_string_lossy().into_owned();
-            if p.is_file() && name != "journal.redb" && name != "messages.jsonl" {
-                files.insert(
-                    p.strip_prefix(out).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    files
 }
 
 #[test]
@@ -319,6 +302,11 @@ fn sixteen_cameras_for_ten_minutes_with_kills_lose_nothing() {
     );
     let first = rss.iter().find(|r| r.0 > 60.0).map_or(0, |r| r.1);
     let last = rss.last().map_or(0, |r| r.1);
+    let series: Vec<String> = rss
+        .iter()
+        .map(|(t, kb)| format!("{t:.0} s {} MB", kb / 1024))
+        .collect();
+    eprintln!("aggregator RSS every 10 s: {}", series.join(", "));
     eprintln!(
         "{frames} frames × {CAMERAS} cameras, {} aggregator kills, {} camera kills: \
          nothing lost, {passages} passages equal to the offline merge's; aggregator peak {} MB, \

@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::{replay, t07_cam4};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::mpsc;
@@ -19,37 +21,10 @@ use deckwatch_node::pipeline::Pipeline;
 use deckwatch_node::record::record_frames;
 use deckwatch_proto::message::{status_key, tires_key, StageTimings, StatusMessage, TiresMessage};
 use deckwatch_proto::stream::{ClockSource, RecordedStream};
-use deckwatch_testkit::{
-    free_port, ort_library, render_stream, run_exit, run_ok, workspace_root, KillOnDrop,
-};
+use deckwatch_testkit::{free_port, ort_library, run_exit, run_ok, workspace_root};
 use zenoh::Wait;
 
 const NODE: &str = env!("CARGO_BIN_EXE_deckwatch-node");
-
-/// The t07 camera 4 stream, rendered once per test process.
-fn t07_cam4() -> &'static Path {
-    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
-    DIR.get_or_init(|| {
-        let d = tempfile::tempdir().unwrap();
-        render_stream("t07", 4, d.path());
-        d
-    })
-    .path()
-}
-
-/// A `deckwatch-node replay` process.
-fn replay(config: &Path, stream: &Path, pace: &str, stderr: Stdio) -> KillOnDrop {
-    KillOnDrop::spawn(
-        Command::new(NODE)
-            .args(["replay", "--config"])
-            .arg(config)
-            .arg("--stream")
-            .arg(stream)
-            .args(["--pace", pace])
-            .stdout(Stdio::null())
-            .stderr(stderr),
-    )
-}
 
 /// Subscribes to `key` and collects decoded messages in arrival order.
 fn collect(

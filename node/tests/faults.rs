@@ -16,11 +16,13 @@
 
 mod common;
 
+use common::t07_cam4;
+
 use std::collections::hash_map::DefaultHasher;
 use std::hash::{Hash, Hasher};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -30,21 +32,8 @@ use deckwatch_node::capture::{Capture, Losses};
 use deckwatch_node::daemon::STOP_TIMEOUT;
 use deckwatch_proto::message::{ack_key, tires_key, AckMessage, SeqRanges, TiresMessage};
 use deckwatch_proto::stream::RecordedStream;
-use deckwatch_testkit::{free_port, render_stream, KillOnDrop};
+use deckwatch_testkit::{free_port, KillOnDrop};
 use zenoh::Wait;
-
-const NODE: &str = env!("CARGO_BIN_EXE_deckwatch-node");
-
-/// The t07 camera 4 stream, rendered once per test process.
-fn t07_cam4() -> &'static Path {
-    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
-    DIR.get_or_init(|| {
-        let d = tempfile::tempdir().unwrap();
-        render_stream("t07", 4, d.path());
-        d
-    })
-    .path()
-}
 
 /// A copy of the t07 stream in `dir` whose video is `edit` of the original.
 fn damaged(dir: &Path, edit: impl FnOnce(&mut Vec<u8>)) -> &Path {
@@ -331,16 +320,7 @@ fn replay(
     stream: &Path,
     pace: &str,
 ) -> (KillOnDrop, mpsc::Receiver<(Instant, String)>) {
-    let mut child = KillOnDrop::spawn(
-        Command::new(NODE)
-            .args(["replay", "--config"])
-            .arg(config)
-            .arg("--stream")
-            .arg(stream)
-            .args(["--pace", pace])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped()),
-    );
+    let mut child = common::replay(config, stream, pace, Stdio::piped());
     let err = child.stderr.take().unwrap();
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {

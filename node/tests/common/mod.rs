@@ -19,6 +19,38 @@ use deckwatch_sim::render::{Image, Look, Renderer};
 use deckwatch_sim::scenario::{Motion, Scenario};
 use deckwatch_sim::scene::Rig;
 
+/// The t07 camera 4 stream (`deckwatch_testkit::render_stream`), rendered
+/// once per test process.
+pub fn t07_cam4() -> &'static Path {
+    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = tempfile::tempdir().expect("a temporary directory");
+        deckwatch_testkit::render_stream("t07", 4, d.path());
+        d
+    })
+    .path()
+}
+
+/// A `deckwatch-node replay` process (this build's binary) of `stream`
+/// with `config`, paced `pace` (`fast` or `realtime`).
+pub fn replay(
+    config: &Path,
+    stream: &Path,
+    pace: &str,
+    stderr: std::process::Stdio,
+) -> deckwatch_testkit::KillOnDrop {
+    deckwatch_testkit::KillOnDrop::spawn(
+        std::process::Command::new(env!("CARGO_BIN_EXE_deckwatch-node"))
+            .args(["replay", "--config"])
+            .arg(config)
+            .arg("--stream")
+            .arg(stream)
+            .args(["--pace", pace])
+            .stdout(std::process::Stdio::null())
+            .stderr(stderr),
+    )
+}
+
 /// Frames of one camera: the render (with its truth buffers) and the RGB
 /// the decoder gives back.
 pub struct DecodedStream {
