@@ -531,6 +531,7 @@ fn process_loop(
         clock,
         started,
         queue,
+        counters,
     };
     let mut report = RunReport::default();
     let mut period = Period::new(0, 0);
@@ -660,6 +661,7 @@ struct Health<'a> {
     clock: Option<&'a Clock>,
     started: Instant,
     queue: &'a FrameQueue<Item>,
+    counters: &'a Counters,
 }
 
 fn status_message(
@@ -693,8 +695,11 @@ fn status_message(
     s.frames_out = report.frames_out;
     s.frames_dropped = queue.dropped();
     s.frames_static = report.frames_static;
+    s.frames_skipped = h.counters.frames_skipped.load(Ordering::Relaxed);
+    s.frames_missing = h.counters.frames_missing.load(Ordering::Relaxed);
     s.publish_backlog = outbox.backlog() as u64;
     s.publish_dropped = outbox.dropped;
+    s.publish_resent = outbox.resent;
     s.fps_in = (frames_in - period.frames_in.min(frames_in)) as f64 / dt;
     s.fps_out = (report.frames_out - period.frames_out.min(report.frames_out)) as f64 / dt;
     s.queue_depth = queue.len() as u64;

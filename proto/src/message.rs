@@ -345,7 +345,7 @@ impl SeqRanges {
 /// `format` of [`StatusMessage`].
 pub const STATUS_FORMAT: &str = "deckwatch-status";
 /// The version of [`StatusMessage`] this build writes and reads.
-pub const STATUS_VERSION: Version = Version::new(1, 0);
+pub const STATUS_VERSION: Version = Version::new(1, 1);
 
 /// A node's periodic health report (`deckwatch/<bridge>/cam/<camera>/status`),
 /// covering the period since the previous one.
@@ -370,9 +370,19 @@ pub struct StatusMessage {
     pub frames_dropped: u64,
     /// Frames whose inference was skipped because nothing moved on the deck.
     pub frames_static: u64,
-    /// Messages held for want of a subscriber, and dropped from that backlog.
+    /// Frames a damaged recording or a camera error made the source skip,
+    /// and frames its index has that its video lacks (added in 1.1).
+    #[serde(default)]
+    pub frames_skipped: u64,
+    #[serde(default)]
+    pub frames_missing: u64,
+    /// Messages held until acknowledged, and dropped from that backlog (by
+    /// its size or age).
     pub publish_backlog: u64,
     pub publish_dropped: u64,
+    /// Messages sent again for want of an acknowledgement (added in 1.1).
+    #[serde(default)]
+    pub publish_resent: u64,
     /// Over the period.
     pub fps_in: f64,
     pub fps_out: f64,
@@ -400,8 +410,11 @@ impl StatusMessage {
             frames_out: 0,
             frames_dropped: 0,
             frames_static: 0,
+            frames_skipped: 0,
+            frames_missing: 0,
             publish_backlog: 0,
             publish_dropped: 0,
+            publish_resent: 0,
             fps_in: 0.0,
             fps_out: 0.0,
             queue_depth: 0,
