@@ -543,7 +543,8 @@ fn process_loop(
     let status_every = Duration::from_secs_f64(cfg.publish.status_every_s);
     let mut last_summary = Instant::now();
     let mut first_frame: Option<Instant> = None;
-    let seq_base = stream_seq_base(mode);
+    let live_base = (mode == "live").then(|| seq_base(now_ns()));
+    let mut replay_base = None;
     // A replay holds each message back one frame, to mark the last.
     let mut held: Option<TiresMessage> = None;
     let result: Result<()> = (|| {
@@ -552,9 +553,10 @@ fn process_loop(
             let mut msg = perception
                 .process(&f, mapped)
                 .with_context(|| format!("frame {}", f.frame))?;
-            if let Some(base) = seq_base {
-                msg.seq = Some(base | report.frames_out);
-            }
+            msg.seq = Some(match live_base {
+                Some(base) => base | report.frames_out,
+                None => *replay_base.get_or_insert_with(|| seq_base(f.stamp().gps_ns)) | f.frame,
+            });
             report.frames_out += 1;
             if msg.static_deck {
                 report.frames_static += 1;
@@ -638,19 +640,15 @@ fn process_loop(
     result.map(|()| report)
 }
 
-/// The base of a live node's sequence numbers ([`TiresMessage::seq`]):
-/// the start time (Unix s) in the high 32 bits, the messages counted in
-/// the low, so numbers are never reused across restarts (the clock does
-/// not run back between them) and are consecutive within a run. A replay
-/// numbers by frame (`None`): a replay started again sends the same
-/// numbers, and the aggregator drops what it has.
-fn stream_seq_base(mode: &str) -> Option<u64> {
-    (mode == "live").then(|| {
-        let s = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs());
-        (s & 0xffff_ffff) << 32
-    })
+/// The base of a stream's sequence numbers ([`TiresMessage::seq`]): a
+/// time (ns; its Unix seconds) in the high 32 bits, for the low 32 to
+/// count from. Live, the start time and the messages counted: never reused
+/// across restarts (the clock does not run back between them), consecutive
+/// within a run. A replay, the GPS time of its recording's first frame and
+/// the frame number: a replay started again sends the same numbers (the
+/// aggregator drops what it has), another recording of the camera others.
+fn seq_base(time_ns: i64) -> u64 {
+    ((time_ns.max(0) as u64 / 1_000_000_000) & 0xffff_ffff) << 32
 }
 
 /// What the status message and the summary line are made of, besides

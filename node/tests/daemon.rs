@@ -111,17 +111,22 @@ fn replay_publishes_every_frame_in_order_with_the_library_pipelines_tire_points(
 
     let lib = library_messages(&config, stream);
     assert_eq!(lib.len(), got.len());
-    // Each message numbered by its frame; the last says the stream ended.
+    // The last message says the stream ended.
     let ends: Vec<bool> = got.iter().map(|m| m.end_of_stream).collect();
     assert_eq!(ends.iter().filter(|e| **e).count(), 1);
     assert_eq!(ends.last(), Some(&true));
-    assert!(got.iter().all(|m| m.seq == Some(m.frame)));
+    // Numbered by the recording's start (high 32 bits) and the frame.
+    let base = got[0].seq.unwrap() & !0xffff_ffff;
+    assert_eq!(base >> 32, (rec.index[0].gps_ns / 1_000_000_000) as u64);
+    assert!(got.iter().all(|m| m.seq == Some(base | m.frame)));
     if let Some(m) = got.last_mut() {
         m.end_of_stream = false;
     }
     let mut tires = 0;
-    for (a, b) in got.into_iter().zip(lib) {
+    for (mut a, b) in got.into_iter().zip(lib) {
         tires += b.vehicles.iter().map(|v| v.tires.len()).sum::<usize>();
+        // The library numbers by frame alone (checked above).
+        a.seq = b.seq;
         assert_eq!(untimed(a), untimed(b));
     }
     assert!(

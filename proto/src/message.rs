@@ -159,10 +159,11 @@ pub struct TiresMessage {
     #[serde(default)]
     pub static_deck: bool,
     pub timings_ms: StageTimings,
-    /// The message's place in its camera's stream (added in 1.2): a
-    /// replay's frame number, in live capture a counter the node's spool
-    /// keeps across restarts; never reused for another message of the
-    /// camera. The aggregator acknowledges by it ([`AckMessage`]) and drops
+    /// The message's place in its camera's stream (added in 1.2): a time
+    /// in Unix seconds in the high 32 bits — a replay's recording start
+    /// (GPS), a live node's own start — and the frame number (replay) or
+    /// the messages counted (live) in the low; never reused for another
+    /// message of the camera, the same for a replay started again. The aggregator acknowledges by it ([`AckMessage`]) and drops
     /// a message whose (camera, seq) it already holds. Absent (1.0, 1.1):
     /// the frame number ([`TiresMessage::sequence`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
