@@ -71,6 +71,7 @@ onnxruntime = "$ORT"
 [zenoh]
 mode = "peer"
 connect = ["tcp/127.0.0.1:$PORT"]
+listen = ["tcp/127.0.0.1:0"]
 [log]
 format = "pretty"
 summary_every_s = 5
@@ -99,5 +100,5 @@ COVER_ARG=()
 if [ -n "$COVERED" ]; then COVER_ARG=(--covered-x "$COVERED"); fi
 "$BIN/deckwatch-aggregator" score --truth "$OUT/render/truth.csv" \
   --output "$OUT/fused/tires.csv" "${COVER_ARG[@]}" --json "$OUT/score.json" --plot "$OUT/score.png"
-printf '\noutputs: %s/fused/ (tires.csv, passages.csv, passages.jsonl, passages/, messages.jsonl: the cameras'"'"' messages), %s/score.{json,png}; streams and previews in %s/render\n' \
+printf '\noutputs: %s/fused/ (tires.csv, passages.csv, passages.jsonl, passages/, messages.jsonl: the cameras'"'"' messages; journal.redb), %s/score.{json,png}; streams and previews in %s/render\n' \
   "$OUT" "$OUT" "$OUT" >&2
