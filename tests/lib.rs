@@ -126,8 +126,9 @@ impl Rig {
     }
 }
 
-/// `path` opened to append (created if missing).
-fn append(path: &Path) -> std::fs::File {
+/// `path` opened to append (created if missing): a log several runs of a
+/// process share.
+pub fn append(path: &Path) -> std::fs::File {
     std::fs::OpenOptions::new()
         .create(true)
         .append(true)

@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use deckwatch_e2e::outputs;
+use deckwatch_e2e::{append, outputs};
 use deckwatch_node::publish::{Acks, Hold, Outbox};
 use deckwatch_node::spool::Spool;
 use deckwatch_proto::message::tires_key;
@@ -183,13 +183,7 @@ fn sixteen_cameras_for_ten_minutes_with_kills_lose_nothing() {
                 .args(["run", "--config"])
                 .arg(&live_cfg)
                 .stdout(Stdio::null())
-                .stderr(
-                    std::fs::OpenOptions::new()
-                        .create(true)
-                        .append(true)
-                        .open(&log)
-                        .unwrap(),
-                ),
+                .stderr(append(&log)),
         )
     };
     let spools = dir.path().join("spools");

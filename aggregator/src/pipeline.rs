@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use deckwatch_proto::message::{SeqRanges, TiresMessage};
 
-use crate::chain::{Chain, Counts, Output};
+use crate::chain::{Chain, ChainState, Counts, Output};
 use crate::config::AggregatorConfig;
 use crate::sink::{Files, Publisher, Recorder, MESSAGES};
 use crate::store::{Entry, Progress, Store, JOURNAL_FILE};
@@ -52,6 +52,20 @@ struct Journal {
     to_ack: BTreeSet<String>,
 }
 
+/// The chain of `cfg`, from `state` where there is one.
+fn chain_of(cfg: &AggregatorConfig, state: Option<ChainState>) -> Chain {
+    let (bridge, align, merge, smooth) = (
+        &cfg.aggregator.bridge,
+        cfg.align_params(),
+        cfg.merge.clone(),
+        cfg.smooth.clone(),
+    );
+    match state {
+        Some(s) => Chain::restore(bridge, align, merge, smooth, s),
+        None => Chain::new(bridge, align, merge, smooth),
+    }
+}
+
 /// A checkpoint is taken, between vehicles, once this many entries have
 /// been journaled since the last: it bounds the replay at a restart.
 const CHECKPOINT_ENTRIES: u64 = 3000;
@@ -62,20 +76,14 @@ impl Pipeline {
     /// journal: the offline merge.
     pub fn create(cfg: &AggregatorConfig, record: bool) -> Result<Self> {
         let out = &cfg.aggregator.out;
-        let merge = cfg.merge.clone();
-        let files = Files::create(out, merge.period_ns)?;
+        let files = Files::create(out, cfg.merge.period_ns)?;
         let recorder = if record {
             Some(Recorder::create(out)?)
         } else {
             None
         };
         Ok(Self {
-            chain: Chain::new(
-                &cfg.aggregator.bridge,
-                cfg.align_params(),
-                merge,
-                cfg.smooth.clone(),
-            ),
+            chain: chain_of(cfg, None),
             files,
             publisher: None,
             recorder,
@@ -96,28 +104,16 @@ impl Pipeline {
         let (store, rec) = Store::open(&out.join(JOURNAL_FILE))?;
         let fresh =
             rec.state.is_none() && rec.entries.is_empty() && rec.progress == Progress::default();
-        let (bridge, align, merge, smooth) = (
-            &cfg.aggregator.bridge,
-            cfg.align_params(),
-            cfg.merge.clone(),
-            cfg.smooth.clone(),
-        );
-        let chain = match rec.state {
-            Some(s) => Chain::restore(bridge, align, merge.clone(), smooth, s),
-            None => {
-                let mut c = Chain::new(bridge, align, merge.clone(), smooth);
-                if fresh {
-                    // Output from a run without a journal: go on after it.
-                    if let Some(last) = Files::last_vehicle(out)? {
-                        tracing::info!(last, "continuing the vehicle ids of the output found");
-                        c.resume_vehicles_at(last + 1);
-                    }
-                }
-                c
+        let mut chain = chain_of(cfg, rec.state);
+        if fresh {
+            // Output from a run without a journal: go on after it.
+            if let Some(last) = Files::last_vehicle(out)? {
+                tracing::info!(last, "continuing the vehicle ids of the output found");
+                chain.resume_vehicles_at(last + 1);
             }
-        };
+        }
         let lengths = &rec.progress.lengths;
-        let files = Files::open(out, merge.period_ns, lengths)?;
+        let files = Files::open(out, cfg.merge.period_ns, lengths)?;
         let recorder = if cfg.aggregator.record_messages {
             Some(Recorder::open(out, lengths.get(MESSAGES).copied())?)
         } else {

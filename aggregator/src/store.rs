@@ -53,16 +53,6 @@ pub enum Entry {
     Poll { now_ns: i64 },
 }
 
-impl Entry {
-    /// Its time on the run's clock.
-    pub fn time_ns(&self) -> i64 {
-        match self {
-            Self::Message { arrived_ns, .. } => *arrived_ns,
-            Self::Poll { now_ns } => *now_ns,
-        }
-    }
-}
-
 /// What has been merged and written (see the module docs).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Progress {

@@ -29,6 +29,15 @@ pub struct SpoolError {
     pub message: String,
 }
 
+impl SpoolError {
+    fn at(path: &Path, e: &dyn std::fmt::Display) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
+    }
+}
+
 /// A message the spool holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Spooled {
@@ -57,10 +66,7 @@ impl Spool {
     /// what it holds, in sequence order.
     pub fn open(dir: &Path, camera: &str) -> Result<(Self, Vec<Spooled>), SpoolError> {
         let path = dir.join(format!("{camera}.redb"));
-        let err = |e: &dyn std::fmt::Display| SpoolError {
-            path: path.clone(),
-            message: e.to_string(),
-        };
+        let err = |e: &dyn std::fmt::Display| SpoolError::at(&path, e);
         std::fs::create_dir_all(dir).map_err(|e| err(&e))?;
         let db = Database::create(&path).map_err(|e| err(&e))?;
         let tx = db.begin_write().map_err(|e| err(&e))?;
@@ -95,10 +101,7 @@ impl Spool {
         if add.is_empty() && remove.is_empty() {
             return Ok(());
         }
-        let err = |e: &dyn std::fmt::Display| SpoolError {
-            path: self.path.clone(),
-            message: e.to_string(),
-        };
+        let err = |e: &dyn std::fmt::Display| SpoolError::at(&self.path, e);
         let mut tx = self.db.begin_write().map_err(|e| err(&e))?;
         let sync = self.synced.elapsed() >= SYNC_EVERY;
         tx.set_durability(if sync {
@@ -126,10 +129,7 @@ impl Spool {
 
     /// Makes every commit so far durable (at a clean stop).
     pub fn sync(&mut self) -> Result<(), SpoolError> {
-        let err = |e: &dyn std::fmt::Display| SpoolError {
-            path: self.path.clone(),
-            message: e.to_string(),
-        };
+        let err = |e: &dyn std::fmt::Display| SpoolError::at(&self.path, e);
         let mut tx = self.db.begin_write().map_err(|e| err(&e))?;
         tx.set_durability(Durability::Immediate)
             .map_err(|e| err(&e))?;
