@@ -112,6 +112,7 @@ fn messages() -> Vec<(String, Vec<u8>)> {
                             side: s,
                             confidence: 0.9,
                             pixel: [640.0, 400.0],
+                            time_ns: None,
                             world: Some(WorldPoint {
                                 x: x + e,
                                 y: y - e,

@@ -27,7 +27,7 @@
 use std::collections::BTreeSet;
 
 use deckwatch_proto::config::is_id;
-use deckwatch_proto::message::{TiresMessage, VehicleObservation, WorldPoint};
+use deckwatch_proto::message::{TiresMessage, VehicleObservation, WorldPoint, MAX_ROW_OFFSET_NS};
 use deckwatch_proto::ProtoError;
 use serde::{Deserialize, Serialize};
 
@@ -332,10 +332,13 @@ impl Admission {
                 m.vehicles.len()
             ));
         }
-        m.vehicles.iter().try_for_each(|v| self.vehicle(v))
+        m.vehicles
+            .iter()
+            .try_for_each(|v| self.vehicle(v, m.gps_ns))
     }
 
-    fn vehicle(&self, v: &VehicleObservation) -> Result<(), String> {
+    /// Vehicle `v` of a message whose frame was stamped `gps_ns`.
+    fn vehicle(&self, v: &VehicleObservation, gps_ns: i64) -> Result<(), String> {
         let at = |what: String| format!("track {}: {what}", v.track);
         if v.tires.len() > MAX_TIRES {
             return Err(at(format!("{} tires, over {MAX_TIRES}", v.tires.len())));
@@ -359,6 +362,14 @@ impl Admission {
                     "pixel {:?} is not within ±{MAX_PIXEL}",
                     t.pixel
                 )));
+            }
+            if let Some(time) = t.time_ns {
+                let offset = i128::from(time) - i128::from(gps_ns);
+                if !(0..=i128::from(MAX_ROW_OFFSET_NS)).contains(&offset) {
+                    return Err(at(format!(
+                        "time_ns {time} is not within {MAX_ROW_OFFSET_NS} ns after the frame's gps_ns {gps_ns}"
+                    )));
+                }
             }
             if let Some(w) = &t.world {
                 self.world(w).map_err(at)?;
@@ -436,6 +447,7 @@ mod tests {
                 side: Side::N,
                 confidence: 0.8,
                 pixel: [50.0, 90.0],
+                time_ns: None,
                 world: Some(WorldPoint {
                     x: 40.0,
                     y: 1.5,
@@ -527,7 +539,7 @@ mod tests {
     #[test]
     fn numbers_beyond_the_physical_are_refused() {
         type Edit = fn(&mut TiresMessage);
-        let edits: [(&str, Edit); 11] = [
+        let edits: [(&str, Edit); 14] = [
             ("x 1e300", |m| set_world(m, |w| w.x = 1e300)),
             ("y off the deck", |m| set_world(m, |w| w.y = 15.1)),
             ("negative variance", |m| {
@@ -542,6 +554,15 @@ mod tests {
             ("gps year 2200", |m| m.gps_ns = 7_258_118_400_000_000_000),
             ("confidence 2", |m| m.vehicles[0].confidence = 2.0),
             ("pixel 1e9", |m| m.vehicles[0].tires[0].pixel[0] = 1e9),
+            ("tire before its frame", |m| {
+                m.vehicles[0].tires[0].time_ns = Some(m.gps_ns - 1)
+            }),
+            ("tire over 1 s after", |m| {
+                m.vehicles[0].tires[0].time_ns = Some(m.gps_ns + MAX_ROW_OFFSET_NS + 1)
+            }),
+            ("tire i64::MAX", |m| {
+                m.vehicles[0].tires[0].time_ns = Some(i64::MAX)
+            }),
             ("too many vehicles", |m| {
                 let v = m.vehicles[0].clone();
                 m.vehicles = vec![v; MAX_VEHICLES + 1];
@@ -552,9 +573,13 @@ mod tests {
             edit(&mut m);
             assert_eq!(cause(KEY, &m), Some(Cause::Bounds), "{what}");
         }
-        // Within the margin is fine.
+        // Within the margin is fine, and so is a tire's own time within
+        // its frame's readout.
         let mut m = message();
         set_world(&mut m, |w| w.x = -9.0);
+        assert_eq!(cause(KEY, &m), None);
+        let mut m = message();
+        m.vehicles[0].tires[0].time_ns = Some(m.gps_ns + 19_972_222);
         assert_eq!(cause(KEY, &m), None);
     }
 

@@ -81,6 +81,8 @@ struct Tire {
     confidence: u8,
     pixel: [Num; 2],
     world: Option<(Num, Num, [Var; 3])>,
+    /// The tire's own time after its frame's (ns; negative ones are refused).
+    row_ns: Option<i32>,
 }
 
 #[derive(Debug, Arbitrary)]
@@ -247,6 +249,7 @@ fn build(m: Msg, gps_ns: i64) -> (String, TiresMessage, bool) {
                     side: if x.north { Side::N } else { Side::S },
                     confidence: f32::from(x.confidence) / 200.0,
                     pixel: [x.pixel[0].get(), x.pixel[1].get()],
+                    time_ns: x.row_ns.map(|r| gps_ns.saturating_add(i64::from(r))),
                     world: x.world.map(|(wx, wy, [a, b, d])| WorldPoint {
                         x: wx.get(),
                         y: wy.get(),
@@ -287,6 +290,7 @@ fn truck(cam: &str, track: u64, gps_ns: i64, (x0, v, y): (i16, i8, i8), noise: u
                 side,
                 confidence: 0.9,
                 pixel: [0.0, 0.0],
+                time_ns: Some(gps_ns),
                 world: Some(WorldPoint {
                     x: front - v.signum() * off + e,
                     y: y + dy - e,

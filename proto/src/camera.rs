@@ -22,6 +22,11 @@
 //! p2 = 0.0
 //! k3 = 0.0
 //!
+//! [sensor]                   # optional (added in 1.1), see [`Sensor`];
+//! shutter = "rolling"        # absent: "global", every row at the frame's time
+//! readout_ms = 20.0          # or line_period_us: first row to last, ms
+//! first_row = "top"          # "bottom" when the sensor reads the image upwards
+//!
 //! [pose]                     # optional nominal pose, see [`Pose`]
 //! position = [10.0, 6.0, 5.0]
 //! yaw_deg = -30.0
@@ -46,8 +51,13 @@ use crate::{ProtoError, Version};
 
 /// The format name written in every camera config.
 pub const FORMAT: &str = "deckwatch-camera";
-/// The version this build writes (and the major it reads).
-pub const VERSION: Version = Version::new(1, 0);
+/// The version this build reads (every minor of its major). A config is
+/// written with the lowest version that holds it: 1.0 without a
+/// `[sensor]` section, so that readers older than 1.1 still read it.
+pub const VERSION: Version = Version::new(1, 1);
+
+/// The version of a config without `[sensor]`.
+const VERSION_WITHOUT_SENSOR: Version = Version::new(1, 0);
 
 /// Largest number of landmarks accepted (a sanity bound on the file).
 pub const MAX_LANDMARKS: usize = 4096;
@@ -96,6 +106,156 @@ impl Distortion {
         let xd = x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x);
         let yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y;
         (xd, yd)
+    }
+}
+
+/// How the sensor exposes its rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Shutter {
+    /// Every row at the frame's instant.
+    #[default]
+    Global,
+    /// Row after row, one line period apart (CMOS sensors such as the Pi
+    /// cameras' IMX219, IMX477 and IMX708).
+    Rolling,
+}
+
+/// Which image row a rolling shutter exposes first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FirstRow {
+    /// Row 0 first, then downwards: the sensor's own order.
+    #[default]
+    Top,
+    /// The last row first, then upwards: a sensor read out flipped
+    /// vertically (a camera mounted upside down and flipped back).
+    Bottom,
+}
+
+crate::text_enum!(Shutter, "shutter", { Global => "global", Rolling => "rolling" });
+crate::text_enum!(FirstRow, "first row", { Top => "top", Bottom => "bottom" });
+
+/// The sensor's row timing: `[sensor]` of the camera config (added in
+/// 1.1). Absent, the shutter is global.
+///
+/// A frame's time (a recorded stream's GPS time; a live camera's, carried
+/// from where its driver stamps it) is the middle of its first row's
+/// exposure. With a rolling shutter the row at `v` (pixels, the crate's
+/// convention) was exposed `r × line period` later, `r` being `v` counted
+/// from the first row ([`Sensor::row_offset_ns`]). Set the line period either way:
+/// `line_period_us` (µs between consecutive rows) or `readout_ms` (ms
+/// from the first row to one past the last: `height × line period`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensor {
+    #[serde(default)]
+    pub shutter: Shutter,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line_period_us: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub readout_ms: Option<f64>,
+    #[serde(default)]
+    pub first_row: FirstRow,
+}
+
+/// A rolling shutter reads a frame in at most this (ms): slower than any
+/// sensor (the Pi cameras take 10–40 ms), and the bound a tire's time is
+/// checked against ([`crate::message::MAX_ROW_OFFSET_NS`]).
+pub const MAX_READOUT_MS: f64 = 1000.0;
+
+impl Sensor {
+    /// A global shutter.
+    pub const GLOBAL: Self = Self {
+        shutter: Shutter::Global,
+        line_period_us: None,
+        readout_ms: None,
+        first_row: FirstRow::Top,
+    };
+
+    /// A rolling shutter that reads `height` rows, first row at the top, in
+    /// `readout_ms` milliseconds.
+    pub fn rolling(readout_ms: f64) -> Self {
+        Self {
+            shutter: Shutter::Rolling,
+            readout_ms: Some(readout_ms),
+            ..Self::GLOBAL
+        }
+    }
+
+    /// True for a global shutter (what a config without `[sensor]` means).
+    pub fn is_global(&self) -> bool {
+        self.shutter == Shutter::Global
+    }
+
+    /// Nanoseconds between the exposures of consecutive rows of an image
+    /// `height` rows high; 0 with a global shutter.
+    pub fn line_period_ns(&self, height: u32) -> f64 {
+        match (self.shutter, self.line_period_us, self.readout_ms) {
+            (Shutter::Global, _, _) => 0.0,
+            (Shutter::Rolling, Some(us), _) => us * 1e3,
+            (Shutter::Rolling, None, Some(ms)) => ms * 1e6 / f64::from(height.max(1)),
+            (Shutter::Rolling, None, None) => 0.0,
+        }
+    }
+
+    /// How long after the frame's time the row at `v` (pixels; clamped to
+    /// the image) was exposed, ns, rounded to the nanosecond: `r × line
+    /// period` with `r = v` (first row at the top) or `height − 1 − v`.
+    pub fn row_offset_ns(&self, v: f64, height: u32) -> i64 {
+        let period = self.line_period_ns(height);
+        if period == 0.0 || !v.is_finite() {
+            return 0;
+        }
+        let last = f64::from(height.max(1) - 1);
+        let v = v.clamp(0.0, last);
+        let r = match self.first_row {
+            FirstRow::Top => v,
+            FirstRow::Bottom => last - v,
+        };
+        (r * period).round() as i64
+    }
+
+    /// The time from the first row to one past the last, ns.
+    pub fn readout_ns(&self, height: u32) -> f64 {
+        self.line_period_ns(height) * f64::from(height)
+    }
+
+    /// Checks the timing for an image `height` rows high; the error is the
+    /// field (`sensor.…`) and what is wrong with it.
+    pub fn check(&self, height: u32) -> Result<(), (&'static str, String)> {
+        let (field, value) = match (self.shutter, self.line_period_us, self.readout_ms) {
+            (_, Some(_), Some(_)) => {
+                return Err((
+                    "sensor.readout_ms",
+                    "give line_period_us or readout_ms, not both".into(),
+                ))
+            }
+            (Shutter::Global, None, None) => return Ok(()),
+            (Shutter::Global, ..) => return Err((
+                "sensor.shutter",
+                "a global shutter has no line period: set shutter = \"rolling\" or drop the timing"
+                    .into(),
+            )),
+            (Shutter::Rolling, None, None) => {
+                return Err((
+                    "sensor.readout_ms",
+                    "a rolling shutter needs readout_ms or line_period_us".into(),
+                ))
+            }
+            (Shutter::Rolling, Some(us), None) => ("sensor.line_period_us", us),
+            (Shutter::Rolling, None, Some(ms)) => ("sensor.readout_ms", ms),
+        };
+        let readout_ms = self.readout_ns(height) * 1e-6;
+        if !(value.is_finite() && value > 0.0 && readout_ms <= MAX_READOUT_MS) {
+            return Err((
+                field,
+                format!(
+                    "{value} is not a positive time whose readout of {height} rows ({readout_ms} ms) is at most {MAX_READOUT_MS} ms"
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -163,6 +323,8 @@ pub struct CameraConfig {
     pub intrinsics: Intrinsics,
     #[serde(default, skip_serializing_if = "Distortion::is_zero")]
     pub distortion: Distortion,
+    #[serde(default, skip_serializing_if = "Sensor::is_global")]
+    pub sensor: Sensor,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pose: Option<Pose>,
     #[serde(rename = "landmark", default)]
@@ -170,7 +332,8 @@ pub struct CameraConfig {
 }
 
 impl CameraConfig {
-    /// A config of the current version with the given content.
+    /// A config with the given content and a global shutter
+    /// ([`CameraConfig::with_sensor`] sets another).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         bridge: &str,
@@ -185,7 +348,7 @@ impl CameraConfig {
     ) -> Self {
         Self {
             format: FORMAT.to_string(),
-            version: VERSION.to_string(),
+            version: VERSION_WITHOUT_SENSOR.to_string(),
             bridge: bridge.to_string(),
             camera: camera.to_string(),
             width,
@@ -193,9 +356,22 @@ impl CameraConfig {
             fps,
             intrinsics,
             distortion,
+            sensor: Sensor::GLOBAL,
             pose,
             landmarks,
         }
+    }
+
+    /// The config with `sensor`'s row timing, and the version that holds it.
+    pub fn with_sensor(mut self, sensor: Sensor) -> Self {
+        self.sensor = sensor;
+        self.version = if sensor.is_global() {
+            VERSION_WITHOUT_SENSOR
+        } else {
+            VERSION
+        }
+        .to_string();
+        self
     }
 
     /// Reads and validates a camera config file.
@@ -263,6 +439,9 @@ impl CameraConfig {
                 format!("{} is outside the image (height {h})", k.cy),
             );
         }
+        self.sensor
+            .check(self.height)
+            .map_err(|(field, msg)| ProtoError::invalid(path, field, msg))?;
         let names = ["k1", "k2", "p1", "p2", "k3"];
         for (name, v) in names.iter().zip(self.distortion.as_array()) {
             if !v.is_finite() {

@@ -18,6 +18,10 @@
 //! - **Camera frame**: OpenCV's: x right, y down, z forward (the optical axis).
 //! - **Time**: GPS-disciplined UTC in integer nanoseconds since the Unix epoch;
 //!   a camera's own capture clock in integer nanoseconds of its own epoch.
+//!   A frame's time is when its first row was exposed; with a rolling
+//!   shutter each later row was exposed one line period after the one
+//!   before ([`camera::Sensor`]), and each tire point carries its row's
+//!   time.
 //!
 //! # Layout
 //!
@@ -90,7 +94,7 @@ pub mod version;
 
 mod csvio;
 
-pub use camera::{CameraConfig, Distortion, Intrinsics, Landmark, Pose};
+pub use camera::{CameraConfig, Distortion, FirstRow, Intrinsics, Landmark, Pose, Sensor, Shutter};
 pub use error::ProtoError;
 pub use stream::{ClockSource, IndexRecord, StreamManifest, SyncState};
 pub use truth::{Axle12, PixelTruthRecord, Side, TruthRecord, VehicleClass};

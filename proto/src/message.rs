@@ -31,7 +31,7 @@ use crate::{ProtoError, Side, SyncState, Version};
 /// `format` of [`TiresMessage`].
 pub const TIRES_FORMAT: &str = "deckwatch-tires";
 /// The version of [`TiresMessage`] this build writes and reads.
-pub const TIRES_VERSION: Version = Version::new(1, 2);
+pub const TIRES_VERSION: Version = Version::new(1, 3);
 
 /// `deckwatch/<bridge>/cam/<camera>/tires`.
 pub fn tires_key(bridge: &str, camera: &str) -> String {
@@ -108,6 +108,23 @@ pub struct TireObservation {
     pub pixel: [f64; 2],
     /// The contact point on the deck, when the frame has a mapping.
     pub world: Option<WorldPoint>,
+    /// When the contact point's row was exposed: GPS (UTC) ns, the frame's
+    /// `gps_ns` plus the row's offset under a rolling shutter (added in
+    /// 1.3; see [`crate::camera::Sensor`]). Absent (1.0–1.2): `gps_ns`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_ns: Option<i64>,
+}
+
+/// How far (ns) after its frame's `gps_ns` a tire's own `time_ns` may be:
+/// the longest readout a camera config admits
+/// ([`crate::camera::MAX_READOUT_MS`]).
+pub const MAX_ROW_OFFSET_NS: i64 = crate::camera::MAX_READOUT_MS as i64 * 1_000_000;
+
+impl TireObservation {
+    /// When this tire was seen: its own `time_ns`, else its frame's.
+    pub fn time_ns(&self, frame_gps_ns: i64) -> i64 {
+        self.time_ns.unwrap_or(frame_gps_ns)
+    }
 }
 
 /// One tracked vehicle in one frame.
@@ -148,7 +165,8 @@ pub struct TiresMessage {
     pub frame: u64,
     /// Capture time on the camera's own clock, ns.
     pub capture_ns: i64,
-    /// GPS time of the frame (UTC ns), its clock state and uncertainty.
+    /// GPS time of the frame (UTC ns): when its first row was exposed
+    /// (every row, with a global shutter); its clock state and uncertainty.
     pub gps_ns: i64,
     pub sync: SyncState,
     pub gps_sigma_ns: u64,
@@ -604,6 +622,7 @@ mod tests {
                 side: Side::N,
                 confidence: 0.8,
                 pixel: [310.2, 325.7],
+                time_ns: None,
                 world: Some(WorldPoint {
                     x: 12.5,
                     y: 1.38,

@@ -91,6 +91,113 @@ fn camera_config_errors_name_the_field() {
 }
 
 #[test]
+fn a_rows_time_is_frame_start_plus_row_times_line_period_to_the_nanosecond() {
+    // 20 ms over 720 rows: 27 777.78 ns a row.
+    let s = Sensor::rolling(20.0);
+    assert_eq!(s.row_offset_ns(0.0, 720), 0);
+    assert_eq!(s.row_offset_ns(1.0, 720), 27_778);
+    assert_eq!(s.row_offset_ns(359.5, 720), 9_986_111);
+    assert_eq!(s.row_offset_ns(719.0, 720), 19_972_222);
+    // Outside the image: the nearest row.
+    assert_eq!(s.row_offset_ns(-3.0, 720), 0);
+    assert_eq!(s.row_offset_ns(900.0, 720), 19_972_222);
+    // Read from the bottom up: the last row first.
+    let up = Sensor {
+        first_row: FirstRow::Bottom,
+        ..s
+    };
+    assert_eq!(up.row_offset_ns(719.0, 720), 0);
+    assert_eq!(up.row_offset_ns(0.0, 720), 19_972_222);
+    // A line period in µs (IMX219's 18.904 µs).
+    let lp = Sensor {
+        readout_ms: None,
+        line_period_us: Some(18.904),
+        ..s
+    };
+    assert_eq!(lp.row_offset_ns(719.0, 720), 13_591_976);
+    assert_eq!(lp.readout_ns(720), 13_610_880.0);
+    // A global shutter: every row at the frame's time.
+    assert_eq!(Sensor::GLOBAL.row_offset_ns(719.0, 720), 0);
+    // Added to a frame's GPS time, exactly.
+    let frame_ns: i64 = 1_780_315_200_123_456_789;
+    assert_eq!(
+        frame_ns + s.row_offset_ns(719.0, 720),
+        1_780_315_200_143_429_011
+    );
+}
+
+#[test]
+fn the_sensor_section_round_trips_and_is_written_only_when_rolling() {
+    let global = camera();
+    assert!(!global.to_toml().contains("[sensor]"));
+    assert!(
+        global.to_toml().contains("version = \"1.0\""),
+        "readable before 1.1"
+    );
+    let rolling = camera().with_sensor(Sensor::rolling(20.0));
+    let text = rolling.to_toml();
+    assert!(
+        text.contains("[sensor]\nshutter = \"rolling\"\nreadout_ms = 20.0\nfirst_row = \"top\""),
+        "{text}"
+    );
+    assert!(text.contains("version = \"1.1\""), "{text}");
+    assert_eq!(
+        CameraConfig::from_toml(&text, Path::new("c.toml")).unwrap(),
+        rolling
+    );
+    // Back to global: 1.0 again.
+    let back = rolling.with_sensor(Sensor::GLOBAL);
+    assert_eq!(back.to_toml(), global.to_toml());
+}
+
+#[test]
+fn bad_sensor_timing_is_refused_by_field() {
+    let good = camera().to_toml();
+    let with = |section: &str| {
+        good.replace(
+            "[intrinsics]",
+            &format!("[sensor]\n{section}\n\n[intrinsics]"),
+        )
+    };
+    let cases = [
+        ("shutter = \"rolling\"", "sensor.readout_ms", "needs"),
+        (
+            "shutter = \"rolling\"\nreadout_ms = 20.0\nline_period_us = 27.0",
+            "sensor.readout_ms",
+            "not both",
+        ),
+        (
+            "shutter = \"rolling\"\nreadout_ms = -1.0",
+            "sensor.readout_ms",
+            "positive",
+        ),
+        (
+            "shutter = \"rolling\"\nreadout_ms = nan",
+            "sensor.readout_ms",
+            "positive",
+        ),
+        (
+            "shutter = \"rolling\"\nline_period_us = 2000.0",
+            "sensor.line_period_us",
+            "1000 ms",
+        ),
+        ("readout_ms = 20.0", "sensor.shutter", "global"),
+    ];
+    for (section, field, says) in cases {
+        let e = err_of(&with(section));
+        assert_eq!(e.field(), Some(field), "{section}: {e}");
+        assert!(e.to_string().contains(says), "{section}: {e}");
+    }
+    // Unknown shutter names and keys are parse errors that name them.
+    let e = err_of(&with("shutter = \"focal-plane\""));
+    assert!(e.to_string().contains("focal-plane"), "{e}");
+    let e = err_of(&with(
+        "shutter = \"rolling\"\nreadout_ms = 20.0\nrow_order = 1",
+    ));
+    assert!(e.to_string().contains("row_order"), "{e}");
+}
+
+#[test]
 fn three_landmarks_are_rejected() {
     let mut c = camera();
     c.landmarks.truncate(3);

@@ -66,6 +66,7 @@ pub fn message(
                 side: s,
                 confidence: 0.9,
                 pixel: [0.0, 0.0],
+                time_ns: None,
                 world: Some(WorldPoint {
                     x: x + e,
                     y: yy - e,

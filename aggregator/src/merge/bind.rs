@@ -37,7 +37,7 @@ fn observed_tires(msg: &TiresMessage, v: &VehicleObservation) -> Vec<ObservedTir
                 t.tire,
                 t.side,
                 TirePoint {
-                    t: msg.gps_ns,
+                    t: t.time_ns(msg.gps_ns),
                     x: w.x,
                     y: w.y,
                     cov: w.cov,

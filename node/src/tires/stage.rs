@@ -244,6 +244,7 @@ impl TireStage {
                 side,
                 confidence: ft.score,
                 pixel: ft.pixel,
+                time_ns: None,
                 world: ft.world,
             })
             .collect();
