@@ -29,7 +29,7 @@ use deckwatch_proto::stream::{
     write_stream_metadata, ClockSource, IndexRecord, StreamManifest, SyncState,
 };
 use deckwatch_proto::truth::{twelve_from_long, write_pixel_truth, write_truth, write_twelve};
-use deckwatch_proto::{PixelTruthRecord, TruthRecord, VehicleClass};
+use deckwatch_proto::{PixelTruthRecord, Sensor, TruthRecord, VehicleClass};
 
 use crate::bridge::CAMERA_FPS;
 use crate::camera::CameraPose;
@@ -54,6 +54,24 @@ pub struct RenderJob {
     pub bitrate_bps: u32,
     /// Worker threads (cameras render in parallel).
     pub threads: usize,
+    /// Every camera's row timing (written into its `camera.toml`).
+    pub sensor: Sensor,
+}
+
+/// A rolling shutter is rendered in bands of rows exposed within this
+/// long (ns) of each other, each band from the scene at its middle row's
+/// time: at 80 km/h a vehicle moves at most ±1.1 mm from where its row's
+/// own time has it.
+pub const ROLLING_BAND_NS: f64 = 100_000.0;
+
+/// Rows per band of a rolling-shutter render ([`ROLLING_BAND_NS`]).
+pub fn band_rows(rig: &Rig) -> usize {
+    let period = rig.sensor.line_period_ns(rig.model.height);
+    if period <= 0.0 {
+        rig.model.height as usize
+    } else {
+        ((ROLLING_BAND_NS / period).floor() as usize).max(1)
+    }
 }
 
 /// A contact point counts as visible when the rendered depth at its pixel
@@ -80,7 +98,10 @@ pub fn encoder(bitrate_bps: u32) -> Result<Encoder> {
 }
 
 /// Exact pixel truth of every tire of the vehicles in view, judged against
-/// the rendered depth buffer.
+/// the rendered depth buffer, for the frame whose first row was exposed at
+/// scenario time `t`. Under a rolling shutter each contact point is taken
+/// when its own row was exposed ([`contact_at_its_row`]), and its record's
+/// time is that row's.
 pub fn pixel_truth(
     rig: &Rig,
     frame: u64,
@@ -88,12 +109,17 @@ pub fn pixel_truth(
     scenario_motions: &[crate::scenario::Motion],
     image: &Image,
 ) -> Vec<PixelTruthRecord> {
-    let pose = rig.pose_at(t);
     let mut out = Vec::new();
     for (i, vp) in vehicles_at(scenario_motions, t) {
         let spec = &scenario_motions[i].spec;
-        for c in contact_points(spec, &vp) {
-            let (px, depth) = rig.pixel(&pose, c.point);
+        for (j, c) in contact_points(spec, &vp).into_iter().enumerate() {
+            let seen = contact_at_its_row(rig, &scenario_motions[i], j, t).unwrap_or(Seen {
+                point: c.point,
+                offset_s: 0.0,
+                pixel: None,
+                depth: 0.0,
+            });
+            let (px, depth) = (seen.pixel, seen.depth);
             let visible = px.is_some_and(|(u, v)| {
                 depth > 0.0 && rig.model.contains(u, v) && {
                     let (iu, iv) = (u.round().max(0.0) as usize, v.round().max(0.0) as usize);
@@ -101,16 +127,17 @@ pub fn pixel_truth(
                     f64::from(image.depth[p]) >= depth - VISIBLE_DEPTH_TOLERANCE_M
                 }
             });
+            let offset_ns = (seen.offset_s * 1e9).round() as i64;
             out.push(PixelTruthRecord {
                 truth: TruthRecord {
                     frame,
-                    time_ns: rig.gps_ns(frame),
+                    time_ns: rig.gps_ns(frame) + offset_ns,
                     vehicle: i as u32 + 1,
                     class: spec.class,
                     axle: c.axle,
                     side: c.side,
-                    x: c.point.x,
-                    y: c.point.y,
+                    x: seen.point.x,
+                    y: seen.point.y,
                 },
                 u: px.map(|p| p.0),
                 v: px.map(|p| p.1),
@@ -122,7 +149,57 @@ pub fn pixel_truth(
     out
 }
 
-/// Renders frame `k` of a camera: returns the renderer's image.
+/// A contact point as the camera saw it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Seen {
+    /// Where it was on the deck when its row was exposed.
+    pub point: crate::math::Vec3,
+    /// When, after the frame's first row (s).
+    pub offset_s: f64,
+    pub pixel: Option<(f64, f64)>,
+    /// Along the optical axis, m.
+    pub depth: f64,
+}
+
+/// Contact point `j` of vehicle `motion` as the frame whose first row was
+/// exposed at `t` shows it: at the time `t + offset(v)` of the row `v` it
+/// appears on, a fixed point found by iteration (it moves a tiny fraction
+/// of a row per row); at `t` under a global shutter. `None` when the
+/// vehicle is not on the scene at that time.
+pub fn contact_at_its_row(
+    rig: &Rig,
+    motion: &crate::scenario::Motion,
+    j: usize,
+    t: f64,
+) -> Option<Seen> {
+    let mut offset = 0.0;
+    let mut seen = None;
+    for _ in 0..CONTACT_ROW_ITERATIONS {
+        let at = t + offset;
+        let c = *contact_points(&motion.spec, &motion.pose(at)?).get(j)?;
+        let (px, depth) = rig.pixel(&rig.pose_at(at), c.point);
+        seen = Some(Seen {
+            point: c.point,
+            offset_s: offset,
+            pixel: px,
+            depth,
+        });
+        let next = px.map_or(0.0, |(_, v)| rig.row_offset_s(v));
+        if next == offset {
+            break;
+        }
+        offset = next;
+    }
+    seen
+}
+
+/// Iterations of [`contact_at_its_row`]: each shrinks the error by the
+/// row speed of the point times the line period (below 1 %).
+const CONTACT_ROW_ITERATIONS: usize = 6;
+
+/// Renders frame `k` of a camera: returns the renderer's image. Under a
+/// rolling shutter each band of [`band_rows`] rows shows the scene at its
+/// own time.
 pub fn render_frame<'r>(
     renderer: &'r mut Renderer,
     rig: &Rig,
@@ -132,11 +209,20 @@ pub fn render_frame<'r>(
     k: u64,
 ) -> &'r Image {
     let t = rig.frame_time(k);
-    let pose = CameraPose::from_pose(&rig.pose_at(t));
-    let present = vehicles_at(motions, t);
-    let inst = instances(motions, &present);
     let noise_seed = seed ^ (u64::from(rig.mount.id) << 40) ^ k;
-    renderer.render(&pose, &inst, look, noise_seed)
+    if rig.sensor.is_global() {
+        let pose = CameraPose::from_pose(&rig.pose_at(t));
+        let present = vehicles_at(motions, t);
+        let inst = instances(motions, &present);
+        return renderer.render(&pose, &inst, look, noise_seed);
+    }
+    renderer.render_rolling(look, noise_seed, band_rows(rig), |row| {
+        let at = t + rig.row_offset_s(row);
+        let present = vehicles_at(motions, at);
+        let inst = instances(motions, &present);
+        let pose = CameraPose::from_pose(&rig.pose_at(at));
+        (pose, present.iter().map(|p| p.0).zip(inst).collect())
+    })
 }
 
 /// Writes an RGB image as PNG.
@@ -162,7 +248,8 @@ pub fn render_camera(
     progress: &(dyn Fn() + Sync),
 ) -> Result<()> {
     let rig = Rig::new(camera, job.seed, job.sway_deg, job.width, job.height)
-        .with_context(|| format!("camera {camera} does not exist (0–15)"))?;
+        .with_context(|| format!("camera {camera} does not exist (0–15)"))?
+        .with_sensor(job.sensor);
     fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let motions = job.scenario.motions();
     let n = job.scenario.frame_count();
@@ -240,6 +327,14 @@ fn job_summary(job: &RenderJob) -> String {
         cams.join(", ")
     ));
     s.push_str(&format!("gps_epoch_ns = {}\n", crate::scene::GPS_EPOCH_NS));
+    if !job.sensor.is_global() {
+        s.push_str(&format!(
+            "# every camera's row timing (its camera.toml [sensor])\nshutter = \"{}\"\nreadout_ms = {}\nfirst_row = \"{}\"\n",
+            job.sensor.shutter,
+            job.sensor.readout_ns(job.height) * 1e-6,
+            job.sensor.first_row
+        ));
+    }
     if let Some(side) = job.look.sun_side() {
         s.push_str(&format!(
             "# the deck side the sun shines from: the nodes' [tires] sun_side\nsun_side = \"{side}\"\n"

@@ -121,6 +121,10 @@ pub struct Image {
 }
 
 const ZNEAR: f64 = 0.05;
+
+/// A vehicle is drawn in a rolling-shutter band this many rows beyond the
+/// rows it spans at the readout's two ends ([`Renderer::render_rolling`]).
+pub const BAND_REACH_MARGIN_ROWS: f64 = 4.0;
 const TEX_SIZE: usize = 256;
 const TEX_CELL: f32 = 0.04;
 const NOISE_TABLE: usize = 1 << 16;
@@ -303,7 +307,8 @@ impl Renderer {
         &self.image
     }
 
-    /// Renders the scene; `noise_seed` selects this frame's sensor noise.
+    /// Renders the scene at one instant (a global shutter); `noise_seed`
+    /// selects this frame's sensor noise.
     pub fn render(
         &mut self,
         pose: &CameraPose,
@@ -311,17 +316,91 @@ impl Renderer {
         look: &Look,
         noise_seed: u64,
     ) -> &Image {
+        self.start(look);
+        let numbered: Vec<(usize, &VehicleInstance<'_>)> = vehicles.iter().enumerate().collect();
+        self.draw_rows(pose, &numbered, look, 0..self.image.height);
+        self.finish(look, noise_seed)
+    }
+
+    /// Renders the scene under a rolling shutter: the image is drawn in
+    /// bands of at most `band_rows` rows, each from the scene `scene(row)`
+    /// returns for the band's middle row (a fractional row for bands of
+    /// even height): the camera's pose and the vehicles, each with a number
+    /// that stays its own in every band (its object ids), when that row was
+    /// exposed. A vehicle is drawn only in the bands its rows (with its
+    /// shadow) can reach: the rows it spans at the first and last row's
+    /// times, widened by [`BAND_REACH_MARGIN_ROWS`].
+    pub fn render_rolling<'v>(
+        &mut self,
+        look: &Look,
+        noise_seed: u64,
+        band_rows: usize,
+        mut scene: impl FnMut(f64) -> (CameraPose, Vec<(usize, VehicleInstance<'v>)>),
+    ) -> &Image {
+        self.start(look);
+        let h = self.image.height;
+        let band_rows = band_rows.clamp(1, h.max(1));
+        let last = (h.max(1) - 1) as f64;
+        // Where each vehicle can be, from its rows at both ends of the readout.
+        let (top_pose, top) = scene(0.0);
+        let (bottom_pose, bottom) = scene(last);
+        let mut reach: Vec<(usize, f64, f64)> = Vec::new();
+        for (pose, vehicles) in [(&top_pose, &top), (&bottom_pose, &bottom)] {
+            for (i, v) in vehicles {
+                let (lo, hi) = self.rows_of(pose, *i, v, look);
+                match reach.iter_mut().find(|r| r.0 == *i) {
+                    Some(r) => {
+                        r.1 = r.1.min(lo);
+                        r.2 = r.2.max(hi);
+                    }
+                    None => reach.push((*i, lo, hi)),
+                }
+            }
+        }
+        let mut r0 = 0;
+        while r0 < h {
+            let r1 = (r0 + band_rows).min(h);
+            let (pose, vehicles) = scene((r0 + r1 - 1) as f64 / 2.0);
+            let drawn: Vec<(usize, &VehicleInstance<'_>)> = vehicles
+                .iter()
+                .filter(|(i, _)| {
+                    // A vehicle absent at both ends is drawn wherever it is.
+                    reach.iter().find(|r| r.0 == *i).is_none_or(|r| {
+                        r.2 + BAND_REACH_MARGIN_ROWS >= r0 as f64
+                            && r.1 - BAND_REACH_MARGIN_ROWS <= (r1 - 1) as f64
+                    })
+                })
+                .map(|(i, v)| (*i, v))
+                .collect();
+            self.draw_rows(&pose, &drawn, look, r0..r1);
+            r0 = r1;
+        }
+        self.finish(look, noise_seed)
+    }
+
+    fn start(&mut self, look: &Look) {
         if self.texture_seed != Some(look.texture_seed) {
             self.texture = road_texture(look.texture_seed);
             self.texture_seed = Some(look.texture_seed);
         }
-        self.ground(pose, look);
+    }
+
+    /// Ground, shadows and geometry of image rows `rows` from one instant.
+    /// (Vehicles with the numbers of their object ids.)
+    fn draw_rows(
+        &mut self,
+        pose: &CameraPose,
+        vehicles: &[(usize, &VehicleInstance<'_>)],
+        look: &Look,
+        rows: std::ops::Range<usize>,
+    ) {
+        self.ground(pose, look, rows.clone());
         self.tris.clear();
         mesh::curb_tris(&mut self.tris);
-        for (i, v) in vehicles.iter().enumerate() {
+        for &(i, v) in vehicles {
             mesh::vehicle_tris(&mut self.tris, i, v);
         }
-        self.shadows(pose, look);
+        self.shadows(pose, look, rows.clone());
         let tris = std::mem::take(&mut self.tris);
         for t in &tris {
             let rgb = look.lit(t.rgb, look.shade(t.normal));
@@ -329,9 +408,13 @@ impl Renderer {
                 pose,
                 t,
                 [clamp_u8(rgb[0]), clamp_u8(rgb[1]), clamp_u8(rgb[2])],
+                &rows,
             );
         }
         self.tris = tris;
+    }
+
+    fn finish(&mut self, look: &Look, noise_seed: u64) -> &Image {
         if self.remap.is_some() {
             self.distort();
         }
@@ -342,8 +425,43 @@ impl Renderer {
         &self.image
     }
 
+    /// The image rows (fractional, unclamped) vehicle `v` (drawn as the
+    /// `i`-th) and its shadow span from `pose`; the whole image when any of
+    /// it is behind the camera.
+    fn rows_of(
+        &mut self,
+        pose: &CameraPose,
+        i: usize,
+        v: &VehicleInstance<'_>,
+        look: &Look,
+    ) -> (f64, f64) {
+        let mut tris = std::mem::take(&mut self.tris);
+        tris.clear();
+        mesh::vehicle_tris(&mut tris, i, v);
+        let l = look.sun_dir();
+        let mut span = (f64::INFINITY, f64::NEG_INFINITY);
+        let whole = (f64::NEG_INFINITY, f64::INFINITY);
+        for p in tris.iter().flat_map(|t| t.p) {
+            let shadow = (l.z > 0.05).then(|| {
+                let s = p.z / l.z;
+                v3(p.x - s * l.x, p.y - s * l.y, 0.0)
+            });
+            for q in std::iter::once(p).chain(shadow) {
+                let c = pose.to_cam(q);
+                if c.z < ZNEAR {
+                    span = whole;
+                    break;
+                }
+                let row = self.to_screen(c)[1];
+                span = (span.0.min(row), span.1.max(row));
+            }
+        }
+        self.tris = tris;
+        span
+    }
+
     #[inline(never)]
-    fn ground(&mut self, pose: &CameraPose, look: &Look) {
+    fn ground(&mut self, pose: &CameraPose, look: &Look, rows: std::ops::Range<usize>) {
         let k = self.model.intrinsics;
         let (w, h) = (self.image.width, self.image.height);
         let r = pose.world_from_cam;
@@ -382,12 +500,17 @@ impl Renderer {
         g.resize(w);
         let tex = &self.texture;
         let img = &mut self.image;
-        let rows = img
+        let img_rows = img
             .rgb
             .chunks_exact_mut(w * 3)
             .zip(img.depth.chunks_exact_mut(w))
             .zip(img.id.chunks_exact_mut(w));
-        for (j, ((rgb_row, depth_row), id_row)) in rows.enumerate().take(h) {
+        for (j, ((rgb_row, depth_row), id_row)) in img_rows
+            .enumerate()
+            .take(h)
+            .skip(rows.start)
+            .take(rows.len())
+        {
             let row0 = r.mul_vec(v3(-k.cx / k.fx, (j as f64 - k.cy) / k.fy, 1.0));
             let (ax, ay, az) = (row0.x as f32, row0.y as f32, row0.z as f32);
             g.compute(ax, ay, az, [dux, duy, duz], [dvx, dvy, dvz], [cx, cy, cz]);
@@ -497,13 +620,15 @@ impl Renderer {
     }
 
     #[inline(never)]
-    fn shadows(&mut self, pose: &CameraPose, look: &Look) {
-        self.image.shadow.fill(0);
+    fn shadows(&mut self, pose: &CameraPose, look: &Look, rows: std::ops::Range<usize>) {
+        let w = self.image.width;
+        let pixels = rows.start * w..rows.end * w;
+        self.image.shadow[pixels.clone()].fill(0);
         let l = look.sun_dir();
         if l.z <= 0.05 {
             return;
         }
-        self.mask.fill(0);
+        self.mask[pixels.clone()].fill(0);
         mesh::shadow_casters(&mut self.casters, &self.tris);
         let casters = std::mem::take(&mut self.casters);
         let mut pts2 = Vec::new();
@@ -525,14 +650,20 @@ impl Renderer {
             let screen: Vec<[f64; 3]> = clipped.iter().map(|p| self.to_screen(*p)).collect();
             for k in 1..screen.len().saturating_sub(1) {
                 let tri = [screen[0], screen[k], screen[k + 1]];
-                raster(&tri, self.image.width, self.image.height, |p, _| {
+                raster(&tri, self.image.width, &rows, |p, _| {
                     self.mask[p] = 1;
                 });
             }
         }
         self.casters = casters;
         let f = (look.shadow_factor() * 256.0) as u32;
-        for (p, &m) in self.mask.iter().enumerate() {
+        for (p, &m) in self
+            .mask
+            .iter()
+            .enumerate()
+            .skip(pixels.start)
+            .take(pixels.len())
+        {
             if m != 0 && self.image.id[p] == ID_ROAD {
                 self.image.shadow[p] = 1;
                 for c in &mut self.image.rgb[p * 3..p * 3 + 3] {
@@ -548,7 +679,13 @@ impl Renderer {
     }
 
     #[inline(never)]
-    fn raster_tri(&mut self, pose: &CameraPose, t: &Tri, rgb: [u8; 3]) {
+    fn raster_tri(
+        &mut self,
+        pose: &CameraPose,
+        t: &Tri,
+        rgb: [u8; 3],
+        rows: &std::ops::Range<usize>,
+    ) {
         // Back-face culling: the camera must be on the outer side.
         if t.normal.dot(t.p[0] - pose.position) >= 0.0 {
             return;
@@ -559,11 +696,11 @@ impl Renderer {
         }
         let clipped = clip_near(&cam);
         let screen: Vec<[f64; 3]> = clipped.iter().map(|p| self.to_screen(*p)).collect();
-        let (w, h) = (self.image.width, self.image.height);
+        let w = self.image.width;
         let img = &mut self.image;
         for k in 1..screen.len().saturating_sub(1) {
             let tri = [screen[0], screen[k], screen[k + 1]];
-            raster(&tri, w, h, |p, inv_z| {
+            raster(&tri, w, rows, |p, inv_z| {
                 let z = (1.0 / inv_z) as f32;
                 if z < img.depth[p] {
                     img.depth[p] = z;
@@ -678,9 +815,15 @@ fn clip_near(poly: &[Vec3]) -> Vec<Vec3> {
     out
 }
 
-/// Calls `f(pixel_index, inv_z)` for every pixel centre inside a screen
-/// triangle `[u, v, 1/z]`, with 1/z interpolated (it is affine on screen).
-fn raster(tri: &[[f64; 3]; 3], w: usize, h: usize, mut f: impl FnMut(usize, f64)) {
+/// Calls `f(pixel_index, inv_z)` for every pixel centre of image rows
+/// `rows` (of an image `w` wide) inside a screen triangle `[u, v, 1/z]`,
+/// with 1/z interpolated (it is affine on screen).
+fn raster(
+    tri: &[[f64; 3]; 3],
+    w: usize,
+    rows: &std::ops::Range<usize>,
+    mut f: impl FnMut(usize, f64),
+) {
     let [a, b, c] = *tri;
     let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
     if area.abs() < 1e-12 || !area.is_finite() {
@@ -688,8 +831,8 @@ fn raster(tri: &[[f64; 3]; 3], w: usize, h: usize, mut f: impl FnMut(usize, f64)
     }
     let umin = a[0].min(b[0]).min(c[0]).ceil().max(0.0);
     let umax = a[0].max(b[0]).max(c[0]).floor().min(w as f64 - 1.0);
-    let vmin = a[1].min(b[1]).min(c[1]).ceil().max(0.0);
-    let vmax = a[1].max(b[1]).max(c[1]).floor().min(h as f64 - 1.0);
+    let vmin = a[1].min(b[1]).min(c[1]).ceil().max(rows.start as f64);
+    let vmax = a[1].max(b[1]).max(c[1]).floor().min(rows.end as f64 - 1.0);
     if umin > umax || vmin > vmax {
         return;
     }

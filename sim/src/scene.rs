@@ -2,7 +2,7 @@
 //! vehicles at any instant, exact ground truth, and the camera configs
 //! (with first-frame landmark pixels) that a node is given.
 
-use deckwatch_proto::{CameraConfig, Landmark, Pose, TruthRecord};
+use deckwatch_proto::{CameraConfig, Landmark, Pose, Sensor, TruthRecord};
 
 use crate::bridge::{
     self, camera_mount, camera_name, landmark_bars, CameraMount, BRIDGE_ID, CAMERA_FPS,
@@ -20,6 +20,14 @@ pub const GPS_EPOCH_NS: i64 = 1_780_315_200 * 1_000_000_000;
 /// Default sway amplitude (degrees): about 5 px of landmark motion at
 /// 1280×720 with a 50° field of view (1 px ≈ 0.065°).
 pub const DEFAULT_SWAY_DEG: f64 = 0.35;
+
+/// Default readout of a rolling shutter (ms, first row to last): the Pi
+/// Camera Module 2's IMX219 in the 1920×1080 mode libcamera picks for a
+/// 1280×720 stream, 1080 rows × 3448 px a line at 182.4 Mpx/s (the
+/// kernel driver's `IMX219_PPL_DEFAULT` and `IMX219_PIXEL_RATE`), which
+/// the ISP scales to 720 rows. The HQ Camera's IMX477 (2028×1080 mode)
+/// reads in 16.38 ms, the Camera Module 3's IMX708 (1536×864) in 7.96 ms.
+pub const DEFAULT_READOUT_MS: f64 = 20.42;
 
 /// Landmarks in a generated camera config stand this far inside the image.
 pub const CONFIG_MARGIN_PX: f64 = 8.0;
@@ -40,6 +48,8 @@ pub struct Rig {
     pub capture_epoch_ns: i64,
     /// Capture clock rate error against GPS, parts per million.
     pub drift_ppm: f64,
+    /// Row timing: global (the default) or a rolling shutter.
+    pub sensor: Sensor,
 }
 
 impl Rig {
@@ -66,14 +76,29 @@ impl Rig {
             phase_s: rng.range(0.0, 1.0 / CAMERA_FPS),
             capture_epoch_ns: (rng.range(100.0, 10_000.0) * 1e9) as i64,
             drift_ppm: rng.range(-20.0, 20.0),
+            sensor: Sensor::GLOBAL,
         })
+    }
+
+    /// The rig with `sensor`'s row timing.
+    pub fn with_sensor(mut self, sensor: Sensor) -> Self {
+        self.sensor = sensor;
+        self
+    }
+
+    /// How long after its frame's time the row at `v` (pixels) is exposed,
+    /// in seconds: exactly what the node computes from the camera config,
+    /// whole nanoseconds.
+    pub fn row_offset_s(&self, v: f64) -> f64 {
+        self.sensor.row_offset_ns(v, self.model.height) as f64 * 1e-9
     }
 
     pub fn name(&self) -> String {
         camera_name(self.mount.id)
     }
 
-    /// Scenario time of frame `k`'s exposure.
+    /// Scenario time of frame `k`'s exposure (of its first row, under a
+    /// rolling shutter).
     pub fn frame_time(&self, k: u64) -> f64 {
         self.phase_s + k as f64 / CAMERA_FPS
     }
@@ -181,6 +206,7 @@ impl Rig {
             Some(self.nominal),
             self.config_landmarks(&first),
         )
+        .with_sensor(self.sensor)
     }
 }
 

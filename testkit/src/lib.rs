@@ -244,6 +244,7 @@ pub fn default_job(scenario: &str, cameras: Vec<u32>, out: &Path, threads: usize
         png_every: 0,
         bitrate_bps: 8_000_000,
         threads,
+        sensor: deckwatch_proto::Sensor::GLOBAL,
     }
 }
 
@@ -259,7 +260,20 @@ pub fn render_stream(scenario: &str, camera: u32, dir: &Path) {
 /// render` does: `truth.csv` (and the 12-column tables) in `out`, each
 /// camera's stream in `out/camNN/`; two cameras at a time.
 pub fn render_scenario(scenario: &str, cameras: &[u32], out: &Path) {
-    let job = default_job(scenario, cameras.to_vec(), out, 2);
+    render_scenario_with(scenario, cameras, out, deckwatch_proto::Sensor::GLOBAL);
+}
+
+/// [`render_scenario`] with every camera's row timing `sensor`.
+pub fn render_scenario_with(
+    scenario: &str,
+    cameras: &[u32],
+    out: &Path,
+    sensor: deckwatch_proto::Sensor,
+) {
+    let job = RenderJob {
+        sensor,
+        ..default_job(scenario, cameras.to_vec(), out, 2)
+    };
     render_job(&job, &|| {})
         .unwrap_or_else(|e| panic!("rendering {scenario} on {cameras:?}: {e:#}"));
 }

@@ -9,12 +9,13 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use deckwatch_proto::{FirstRow, Sensor, Shutter};
 use deckwatch_sim::bridge::{camera_mount, camera_name, CAMERA_COUNT, PAIR_X};
 use deckwatch_sim::labels::{self, LabelJob};
 use deckwatch_sim::record::{render_job, RenderJob};
 use deckwatch_sim::render::Look;
 use deckwatch_sim::scenario::Scenario;
-use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
+use deckwatch_sim::scene::{DEFAULT_READOUT_MS, DEFAULT_SWAY_DEG};
 
 #[derive(Parser)]
 #[command(
@@ -68,6 +69,18 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// `rolling`: each image row is exposed at its own time, one line
+        /// period after the row before (CMOS sensors, the Pi cameras);
+        /// `global`: every row at the frame's time.
+        #[arg(long, default_value = "global", value_parser = parse_text::<Shutter>)]
+        shutter: Shutter,
+        /// A rolling shutter's readout, first row to one past the last (ms);
+        /// the default is the Pi Camera Module 2's (IMX219) for 1280×720.
+        #[arg(long, default_value_t = DEFAULT_READOUT_MS)]
+        readout_ms: f64,
+        /// Which row a rolling shutter reads first: `top` or `bottom`.
+        #[arg(long, default_value = "top", value_parser = parse_text::<FirstRow>)]
+        first_row: FirstRow,
     },
     /// Write randomised training images with YOLO segmentation labels.
     Labels {
@@ -105,6 +118,11 @@ fn bar(total: u64, what: &str) -> ProgressBar {
     );
     pb.set_prefix(what.to_string());
     pb
+}
+
+/// Parses a value by its text name (`text_enum!`).
+fn parse_text<T: std::str::FromStr<Err = String>>(s: &str) -> Result<T, String> {
+    s.parse()
 }
 
 fn threads(n: Option<usize>) -> usize {
@@ -145,6 +163,9 @@ fn run(cli: Cli) -> Result<()> {
             png_every,
             bitrate,
             threads: t,
+            shutter,
+            readout_ms,
+            first_row,
         } => {
             let scenario = Scenario::resolve(&scenario)?;
             let cameras = cameras.unwrap_or_else(|| (0..CAMERA_COUNT as u32).collect());
@@ -163,7 +184,18 @@ fn run(cli: Cli) -> Result<()> {
             {
                 bail!("--width/--height {width}x{height}: must be even and between 64 and 4096");
             }
+            let sensor = match shutter {
+                Shutter::Global => Sensor::GLOBAL,
+                Shutter::Rolling => Sensor {
+                    first_row,
+                    ..Sensor::rolling(readout_ms)
+                },
+            };
+            if let Err((_, e)) = sensor.check(height) {
+                bail!("--readout-ms {readout_ms}: {e}");
+            }
             let job = RenderJob {
+                sensor,
                 cameras: cameras.clone(),
                 seed,
                 sway_deg: sway,
