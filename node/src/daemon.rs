@@ -112,7 +112,16 @@ pub(crate) fn open_source(
                     cfg.source.display()
                 )
             })?;
-            Ok((open_live(cfg, &cam)?, cam))
+            let capture = open_live(cfg, &cam)?;
+            let (sensor, note) = crate::capture::timing::sensor_timing(
+                cam.sensor,
+                capture.line_period_ns(),
+                cam.height,
+            );
+            if let Some(note) = note {
+                tracing::info!(camera = %cam.camera, "{note}");
+            }
+            Ok((capture, CameraConfig { sensor, ..cam }))
         }
     }
 }
@@ -121,7 +130,7 @@ fn open_live(cfg: &NodeConfig, cam: &CameraConfig) -> Result<Box<dyn Capture>> {
     match &cfg.capture {
         #[cfg(feature = "v4l2")]
         CaptureSection::V4l2 { device } => Ok(Box::new(crate::capture::v4l2::V4l2::open(
-            device, cam.width, cam.height, cam.fps,
+            device, cam.width, cam.height, cam.fps, cam.sensor,
         )?)),
         #[cfg(not(feature = "v4l2"))]
         CaptureSection::V4l2 { device } => {

@@ -207,7 +207,10 @@ impl Perception {
         }
         self.track_vehicles(&img, &mut t)?;
         for v in self.live_vehicles() {
-            if let Some(tires) = self.tires.vehicle(&img, &mapping, f.frame, &v, &mut t)? {
+            if let Some(mut tires) = self.tires.vehicle(&img, &mapping, f.frame, &v, &mut t)? {
+                for tire in &mut tires {
+                    tire.time_ns = Some(self.row_time_ns(stamp.gps_ns, tire.pixel[1]));
+                }
                 msg.vehicles.push(self.observation(&v, tires));
             }
         }
@@ -215,6 +218,13 @@ impl Perception {
         self.tires.retain(|id| tracker.knows(id));
         msg.timings_ms = t;
         Ok(msg)
+    }
+
+    /// When the row at `v` (pixels) of a frame stamped `frame_ns` was
+    /// exposed ([`deckwatch_proto::Sensor::row_offset_ns`]).
+    fn row_time_ns(&self, frame_ns: i64, v: f64) -> i64 {
+        let rows = self.camera.height;
+        frame_ns.saturating_add(self.camera.sensor.row_offset_ns(v, rows))
     }
 
     /// Whether this frame skips the models: with the motion gate, while

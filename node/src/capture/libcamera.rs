@@ -3,15 +3,19 @@
 //!
 //! The crate opens the camera named by `[capture]` (its id or model) at
 //! the camera config's size and frame rate, converts each frame to RGB
-//! and stamps it with the sensor's timestamp (`CLOCK_BOOTTIME`, the
+//! and stamps it with the middle of its first row's exposure (the sensor's
+//! timestamp, `CLOCK_BOOTTIME`, plus half the frame's `ExposureTime`: the
 //! frame's `capture_ns`) and that instant on the realtime clock (its
-//! `host_ns`, which the GPS clock model stamps). Frames the camera lost
+//! `host_ns`, which the GPS clock model stamps). libcamera does not tell
+//! applications the sensor's line timing: the camera config's `[sensor]`
+//! gives it. Frames the camera lost
 //! (failed requests, gaps in its frame sequence) are skipped: counted and
 //! logged once per run ([`Skips`]); too many failures in a row end
 //! capture with an error naming the camera and the step.
 
 use deckwatch_libcamera::{Delivery, LibcameraCapture, Options, Settings};
 
+use super::timing::{frame_time_ns, StampPoint};
 use super::{Capture, CaptureError, Losses, Skips};
 use crate::frame::Frame;
 
@@ -66,13 +70,17 @@ impl Capture for Libcamera {
             match self.inner.next_frame() {
                 Ok(Delivery::Frame(c)) => {
                     self.skips.end_run();
+                    // SensorTimestamp: the first row's exposure begins.
+                    let exposure = c.exposure_us.map(|us| i64::from(us) * 1000);
+                    let at =
+                        |t| frame_time_ns(t, StampPoint::FirstRowExposure, exposure, 0.0, height);
                     return Ok(Some(Frame {
                         frame: c.frame,
                         width,
                         height,
                         rgb: c.rgb,
-                        capture_ns: c.sensor_ns,
-                        host_ns: Some(c.realtime_ns),
+                        capture_ns: at(c.sensor_ns),
+                        host_ns: Some(at(c.realtime_ns)),
                         gps: None,
                     }));
                 }

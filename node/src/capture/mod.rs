@@ -12,6 +12,8 @@
 //!   drops are counted), replay never drops (the reader waits).
 //! - [`h264`]: access units, picture kinds and `frame_num` of an H.264
 //!   stream, read from its headers (replay counts frames it cannot decode).
+//! - [`timing`]: a live frame's time from where its driver stamped it, and
+//!   the sensor's line period a driver reports.
 //!
 //! A frame a source cannot deliver (it does not decode, or its buffer is
 //! short) is skipped, not fatal: the source goes on with the next frame it
@@ -23,6 +25,7 @@ pub mod h264;
 pub mod libcamera;
 pub mod queue;
 pub mod replay;
+pub mod timing;
 #[cfg(feature = "v4l2")]
 pub mod v4l2;
 
@@ -136,6 +139,11 @@ pub trait Capture: Send {
     /// What the source could not deliver, so far.
     fn losses(&self) -> Losses {
         Losses::default()
+    }
+    /// The sensor's line period (ns) as its driver reports it, if it does
+    /// ([`timing::sensor_timing`]).
+    fn line_period_ns(&self) -> Option<f64> {
+        None
     }
 }
 

@@ -6,9 +6,15 @@
 //! or `RGB3`; a device that offers neither at that size is an error naming
 //! what it offered instead. Memory-mapped streaming with four buffers.
 //!
-//! Times: V4L2 stamps buffers with `CLOCK_MONOTONIC`; the frame's host time
-//! (the clock the GPS model disciplines) is the realtime clock now minus
-//! the buffer's age on the monotonic clock.
+//! Times: V4L2 stamps buffers with `CLOCK_MONOTONIC`, at the start of
+//! exposure (`V4L2_BUF_FLAG_TSTAMP_SRC_SOE`) or, by default, at the end of
+//! the frame; the frame's time is its first row's ([`super::timing`]:
+//! the readout is taken off an end-of-frame stamp). Its host time (the
+//! clock the GPS model disciplines) is the realtime clock now minus the
+//! frame's age on the monotonic clock. The sensor's line period is read
+//! from the device's `V4L2_CID_HBLANK` and `V4L2_CID_PIXEL_RATE` where the
+//! driver exposes them (sensor drivers do; USB cameras do not), else taken
+//! from the camera config.
 //!
 //! A frame that cannot be read (a failed dequeue, a short buffer) is
 //! skipped: counted, logged once per run ([`Skips`]), and its number is not
@@ -24,8 +30,25 @@ use v4l::io::traits::CaptureStream;
 use v4l::video::Capture as _;
 use v4l::{Device, FourCC};
 
+use deckwatch_proto::Sensor;
+
+use super::timing::{frame_time_ns, line_period_from_controls, StampPoint};
 use super::{Capture, CaptureError, Losses, Skips};
 use crate::frame::Frame;
+
+/// `V4L2_CID_HBLANK` and `V4L2_CID_PIXEL_RATE` (`linux/v4l2-controls.h`:
+/// the image-source and image-processing classes' bases plus 2).
+const CID_HBLANK: u32 = 0x009e_0902;
+const CID_PIXEL_RATE: u32 = 0x009f_0902;
+
+/// The sensor's line period (ns) from the device's controls, if it has them.
+fn driver_line_period(dev: &Device, width: u32) -> Option<f64> {
+    let int = |id: u32| match dev.control(id).ok()?.value {
+        v4l::control::Value::Integer(v) => Some(v),
+        _ => None,
+    };
+    line_period_from_controls(width, int(CID_HBLANK)?, int(CID_PIXEL_RATE)?)
+}
 
 fn ns(t: rustix::time::Timespec) -> i64 {
     t.tv_sec * 1_000_000_000 + t.tv_nsec
@@ -75,11 +98,23 @@ pub struct V4l2 {
     skips: Skips,
     /// Failures to read a frame since the last frame read.
     failures: u32,
+    /// The line period the driver reports, ns.
+    driver_line_ns: Option<f64>,
+    /// The line period end-of-frame stamps are carried back by, ns: the
+    /// driver's, else the camera config's.
+    line_ns: f64,
 }
 
 impl V4l2 {
-    /// Opens `device` at `width`×`height` and `fps`.
-    pub fn open(device: &Path, width: u32, height: u32, fps: f64) -> Result<Self, CaptureError> {
+    /// Opens `device` at `width`×`height` and `fps`; `sensor` is the camera
+    /// config's row timing.
+    pub fn open(
+        device: &Path,
+        width: u32,
+        height: u32,
+        fps: f64,
+        sensor: Sensor,
+    ) -> Result<Self, CaptureError> {
         let err = |message: String| CaptureError::Source {
             path: device.display().to_string(),
             message,
@@ -113,8 +148,11 @@ impl V4l2 {
         }
         let stream = Stream::with_buffers(&dev, Type::VideoCapture, 4)
             .map_err(|e| err(format!("streaming: {e}")))?;
-        tracing::info!(device = %device.display(), width, height, fps, ?pixels, "V4L2 capture");
+        let driver_line_ns = driver_line_period(&dev, width);
+        tracing::info!(device = %device.display(), width, height, fps, ?pixels, line_period_ns = ?driver_line_ns, "V4L2 capture");
         Ok(Self {
+            driver_line_ns,
+            line_ns: driver_line_ns.unwrap_or_else(|| sensor.line_period_ns(height)),
             path: device.to_path_buf(),
             stream,
             pixels,
@@ -162,7 +200,14 @@ impl Capture for V4l2 {
                         _ => false,
                     };
                     if read {
-                        let mono = meta.timestamp.sec * 1_000_000_000 + meta.timestamp.usec * 1_000;
+                        let stamp =
+                            meta.timestamp.sec * 1_000_000_000 + meta.timestamp.usec * 1_000;
+                        let at = if meta.flags.contains(v4l::buffer::Flags::TSTAMP_SRC_SOE) {
+                            StampPoint::FirstRowExposure
+                        } else {
+                            StampPoint::FrameEnd
+                        };
+                        let mono = frame_time_ns(stamp, at, None, self.line_ns, self.height);
                         let age = ns(clock_gettime(ClockId::Monotonic)) - mono;
                         let host = ns(clock_gettime(ClockId::Realtime)) - age.max(0);
                         self.frame += 1;
@@ -195,6 +240,10 @@ impl Capture for V4l2 {
             }
             self.skips.skip(k, k, || failure);
         }
+    }
+
+    fn line_period_ns(&self) -> Option<f64> {
+        self.driver_line_ns
     }
 
     fn losses(&self) -> Losses {
