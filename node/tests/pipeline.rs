@@ -11,7 +11,7 @@ mod common;
 use common::{chosen_cameras, percentile, tire_model, vehicle_model, DecodedStream};
 use deckwatch_node::frame::{Frame, GpsStamp};
 use deckwatch_node::pipeline::{Pipeline, PipelineParams};
-use deckwatch_proto::SyncState;
+use deckwatch_proto::{Sensor, SyncState};
 use deckwatch_sim::record::pixel_truth;
 use deckwatch_sim::scene::DEFAULT_SWAY_DEG;
 
@@ -160,10 +160,16 @@ impl CameraRun {
     }
 }
 
+/// Every tire is stamped with its own row's time, exactly: the frame's
+/// GPS time plus the row's offset under the camera's shutter.
 fn run_camera(scenario: &str, cam: u32) -> CameraRun {
+    run_camera_with(scenario, cam, Sensor::GLOBAL)
+}
+
+fn run_camera_with(scenario: &str, cam: u32, sensor: Sensor) -> CameraRun {
     let vehicles = vehicle_model();
     let tires = tire_model();
-    let mut stream = DecodedStream::new(scenario, cam, DEFAULT_SWAY_DEG);
+    let mut stream = DecodedStream::new(scenario, cam, DEFAULT_SWAY_DEG).with_sensor(sensor);
     let rig = stream.rig.clone();
     let motions = stream.motions.clone();
     let fx = rig.camera_config().intrinsics.fx;
@@ -215,6 +221,15 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
             e.2 += 1;
         }
         let reported: Vec<_> = msg.vehicles.iter().flat_map(|v| v.tires.iter()).collect();
+        for r in &reported {
+            let row_ns = sensor.row_offset_ns(r.pixel[1], 720);
+            assert_eq!(
+                r.time_ns,
+                Some(msg.gps_ns + row_ns),
+                "frame {k}, pixel {:?}",
+                r.pixel
+            );
+        }
         let truth: Vec<_> = pixel_truth(&rig, k, t, &motions, &image)
             .into_iter()
             .filter(|p| p.visible)
@@ -298,10 +313,11 @@ fn run_camera(scenario: &str, cam: u32) -> CameraRun {
     run
 }
 
+/// Under a Pi camera's rolling shutter (20 ms readout).
 #[test]
 fn t07_camera_4_one_truck_one_track_and_its_tires_on_the_deck() {
     let cam = 4;
-    let run = run_camera("t07", cam);
+    let run = run_camera_with("t07", cam, Sensor::rolling(20.0));
     run.report("t07", cam);
     let med = |f: fn(&deckwatch_proto::message::StageTimings) -> f64| {
         percentile(run.timings.iter().map(f).collect(), 0.5)

@@ -11,6 +11,7 @@ use deckwatch_node::deck::mapping::{DeckMapper, MapperParams};
 use deckwatch_node::deck::tracker::LandmarkState;
 use deckwatch_node::image::{rgb_to_gray, Gray};
 use deckwatch_proto::message::MappingState;
+use deckwatch_proto::Sensor;
 use deckwatch_sim::bridge::CAMERA_COUNT;
 use deckwatch_sim::math::v3;
 use deckwatch_sim::mesh::decode_id;
@@ -66,17 +67,23 @@ fn disturbed(image: &deckwatch_sim::render::Image, u: f64, v: f64) -> bool {
     })
 }
 
-fn run(scenario: &str, cam: u32, sway: f64) -> Scores {
-    run_frames(scenario, cam, sway, u64::MAX)
-}
-
 /// The first `frames` frames of `scenario` on camera `cam`.
 fn run_frames(scenario: &str, cam: u32, sway: f64, frames: u64) -> Scores {
-    run_with(scenario, cam, sway, frames, MapperParams::default())
+    run_with(scenario, cam, sway, frames, MapperParams::default(), Sensor::GLOBAL)
 }
 
-fn run_with(scenario: &str, cam: u32, sway: f64, frames: u64, params: MapperParams) -> Scores {
-    let mut stream = DecodedStream::new(scenario, cam, sway);
+/// Under a rolling shutter the truth of each point is where it was when
+/// its row was exposed ([`pixel_truth`]); the mapping is fitted to the
+/// landmarks as each was seen at its own row.
+fn run_with(
+    scenario: &str,
+    cam: u32,
+    sway: f64,
+    frames: u64,
+    params: MapperParams,
+    sensor: Sensor,
+) -> Scores {
+    let mut stream = DecodedStream::new(scenario, cam, sway).with_sensor(sensor);
     let rig = stream.rig.clone();
     let motions = stream.motions.clone();
     let mut cfg = rig.camera_config();
@@ -217,7 +224,7 @@ fn run_with(scenario: &str, cam: u32, sway: f64, frames: u64, params: MapperPara
     scores
 }
 
-fn run_all(scenario: &str, cams: &[u32], sway: f64) -> Vec<(u32, Scores)> {
+fn run_all(scenario: &str, cams: &[u32], sway: f64, sensor: Sensor) -> Vec<(u32, Scores)> {
     let next = std::sync::atomic::AtomicUsize::new(0);
     let out = std::sync::Mutex::new(Vec::new());
     std::thread::scope(|s| {
@@ -225,7 +232,7 @@ fn run_all(scenario: &str, cams: &[u32], sway: f64) -> Vec<(u32, Scores)> {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                 let Some(&c) = cams.get(i) else { break };
-                let r = run(scenario, c, sway);
+                let r = run_with(scenario, c, sway, u64::MAX, MapperParams::default(), sensor);
                 out.lock().unwrap().push((c, r));
             });
         }
@@ -330,23 +337,28 @@ fn check(scenario: &str, results: &[(u32, Scores)]) {
     }
 }
 
-/// The acceptance test of phase 1 (≈ 2 min on 2 cores).
+/// The acceptance test of phase 1 (≈ 2 min on 2 cores), under the rolling
+/// shutter of a Pi camera (20 ms readout): the pose is fitted to the
+/// landmarks carried to the frame's time by the camera's turn during the
+/// readout ([`deckwatch_node::deck::readout`]), and holds the bars of a
+/// global shutter.
 #[test]
-fn t07_all_cameras_with_sway() {
+fn t07_all_cameras_with_sway_under_a_rolling_shutter() {
     let cams: Vec<u32> = (0..CAMERA_COUNT as u32).collect();
-    check("t07", &run_all("t07", &cams, DEFAULT_SWAY_DEG));
+    let rolling = Sensor::rolling(20.0);
+    check("t07", &run_all("t07", &cams, DEFAULT_SWAY_DEG, rolling));
 }
 
 /// The acceptance test of phase 1 with a lane change (≈ 4 min on 2 cores).
 #[test]
 fn t13_all_cameras_with_sway() {
     let cams: Vec<u32> = (0..CAMERA_COUNT as u32).collect();
-    check("t13", &run_all("t13", &cams, DEFAULT_SWAY_DEG));
+    check("t13", &run_all("t13", &cams, DEFAULT_SWAY_DEG, Sensor::GLOBAL));
 }
 
 #[test]
 fn without_sway_the_near_range_error_is_below_a_centimetre() {
-    let results = run_all("t07", &[4, 6], 0.0);
+    let results = run_all("t07", &[4, 6], 0.0, Sensor::GLOBAL);
     let near: Vec<f64> = results
         .iter()
         .flat_map(|(_, s)| s.points.iter().filter(|p| p.0 <= 30.0).map(|p| p.1))
@@ -399,7 +411,7 @@ fn a_truck_covering_landmarks_is_flagged_and_the_mapping_holds() {
 }
 
 #[test]
-#[ignore = "diagnostic: CAM=4 SWAY=0.35 MAX_LANDMARKS=16 DEBUG_FRAMES=1 prints per-frame fit quality"]
+#[ignore = "diagnostic: CAM=4 SWAY=0.35 MAX_LANDMARKS=16 READOUT_MS=20 DEBUG_FRAMES=1 prints per-frame fit quality"]
 fn debug_one_camera() {
     let cam: u32 = std::env::var("CAM")
         .ok()
@@ -413,11 +425,15 @@ fn debug_one_camera() {
         .ok()
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
+    let sensor = std::env::var("READOUT_MS")
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .map_or(Sensor::GLOBAL, Sensor::rolling);
     let params = MapperParams {
         max_landmarks,
         ..MapperParams::default()
     };
-    let s = run_with("t07", cam, sway, u64::MAX, params);
+    let s = run_with("t07", cam, sway, u64::MAX, params, sensor);
     let near = s.near_errors();
     eprintln!(
         "cam{cam:02} (max_landmarks {max_landmarks}): {} near, p95 {:.2} cm, max {:.2} cm",

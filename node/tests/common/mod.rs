@@ -83,6 +83,13 @@ impl DecodedStream {
         }
     }
 
+    /// The same camera with `sensor`'s row timing.
+    #[allow(dead_code)] // each test crate uses its own part
+    pub fn with_sensor(mut self, sensor: deckwatch_proto::Sensor) -> Self {
+        self.rig = self.rig.with_sensor(sensor);
+        self
+    }
+
     pub fn frame_count(&self) -> u64 {
         self.scenario.frame_count()
     }
