@@ -22,10 +22,12 @@
 
 use deckwatch_proto::message::MappingState;
 use deckwatch_proto::{CameraConfig, Distortion, Intrinsics};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::homography::{fit, FitOptions};
 use super::pose::{PoseFit, PoseMotion, PosePrior};
+use super::readout::Readout;
 use super::tracker::{LandmarkState, LandmarkTracker, Observation, Recapture, TrackerParams};
 use super::undistort::{undistort_jacobian, undistort_pixel, DEFAULT_ITERATIONS};
 use super::DeckError;
@@ -162,6 +164,9 @@ pub struct DeckMapping {
     intrinsics: Intrinsics,
     distortion: Distortion,
     common_mode_px: f64,
+    /// The row timing and the camera's turn during this frame's readout:
+    /// the fit is the pose at the frame's time.
+    readout: Readout,
 }
 
 impl DeckMapping {
@@ -178,6 +183,8 @@ impl DeckMapping {
             return None;
         }
         let p = f.h.map([x, y])?;
+        let row = distorted(&self.intrinsics, &self.distortion, p).1;
+        let p = self.readout.to_row_time(p, row);
         Some(distorted(&self.intrinsics, &self.distortion, p))
     }
 
@@ -197,8 +204,9 @@ impl DeckMapping {
         let f = self.fit.as_ref()?;
         let (ux, uy) =
             undistort_pixel(&self.intrinsics, &self.distortion, u, v, DEFAULT_ITERATIONS);
+        let at_frame_time = self.readout.to_frame_time([ux, uy], v);
         let to_deck = f.h.inverse()?;
-        let w = to_deck.map([ux, uy])?;
+        let w = to_deck.map(at_frame_time)?;
         // The point must be in front of the camera: the deck→pixel map's
         // homogeneous scale has the sign it has at the landmarks there.
         if !f.in_front(w) {
@@ -206,7 +214,8 @@ impl DeckMapping {
         }
         let ju = undistort_jacobian(&self.intrinsics, &self.distortion, u, v);
         let mut sp = mat_mul(&mat_mul(&ju, &pixel_cov), &transpose(&ju));
-        let c2 = self.common_mode_px * self.common_mode_px;
+        let turn = self.readout.turn_sigma_px(v);
+        let c2 = self.common_mode_px * self.common_mode_px + turn * turn;
         sp[0][0] += c2;
         sp[1][1] += c2;
         let (sg, jg) = f.propagate(w);
@@ -262,7 +271,21 @@ pub struct DeckMapper {
     last_fit: Option<(PoseFit, u64)>,
     /// Landmarks trusted in the previous frame.
     trusted: Vec<bool>,
+    /// Row timing, and the turn rate for the next frame's readout.
+    readout: Readout,
+    fps: f64,
+    /// The turn rate between the last two fits.
+    last_rate: Option<Vector3<f64>>,
 }
+
+/// The turn rate is taken from two fits at most this many frames apart.
+const MAX_RATE_FRAMES: u64 = 3;
+
+/// The rate between two fits is that of the middle of their interval,
+/// about this many of its changes from one frame to the next behind the
+/// middle of the next frame's readout (1.5 frames, and half of a 20 ms
+/// readout at 30 fps): its 1σ error.
+const RATE_LAG_FACTOR: f64 = 2.0;
 
 impl DeckMapper {
     /// Starts from the first frame of the stream the camera config's
@@ -298,6 +321,9 @@ impl DeckMapper {
             distortion: camera.distortion,
             frame: 0,
             last_fit: None,
+            readout: Readout::new(camera),
+            fps: camera.fps,
+            last_rate: None,
         })
     }
 
@@ -316,6 +342,7 @@ impl DeckMapper {
             .collect()
     }
 
+    /// A tracked pixel undistorted and carried to the frame's time.
     fn undistorted(&self, p: (f32, f32)) -> [f64; 2] {
         let (u, v) = undistort_pixel(
             &self.intrinsics,
@@ -324,12 +351,15 @@ impl DeckMapper {
             f64::from(p.1),
             DEFAULT_ITERATIONS,
         );
-        [u, v]
+        self.readout.to_frame_time([u, v], f64::from(p.1))
     }
 
-    /// Predicted distorted pixel of landmark `i` under a deck→pixel fit.
+    /// Predicted distorted pixel of landmark `i` under a deck→pixel fit
+    /// (at the frame's time), in the row that sees it.
     fn predict(&self, f: &PoseFit, i: usize) -> Option<(f32, f32)> {
         let p = f.h.map(self.tracker.world(i))?;
+        let row = distorted(&self.intrinsics, &self.distortion, p).1;
+        let p = self.readout.to_row_time(p, row);
         let (u, v) = distorted(&self.intrinsics, &self.distortion, p);
         Some((u as f32, v as f32))
     }
@@ -464,6 +494,27 @@ impl DeckMapper {
         self.tracker.recaptures(i)
     }
 
+    /// The turn rate for the next frame's readout once frame `frame_no` is
+    /// fitted as `f` (the rate between the last fit and this one, zero
+    /// without a fit within [`MAX_RATE_FRAMES`]), and how far it may be off
+    /// (rad/s, 1σ): [`RATE_LAG_FACTOR`] times its change since the rate
+    /// before, which it has to catch up with.
+    fn next_rate(&mut self, f: &PoseFit, frame_no: u64) -> (Vector3<f64>, f64) {
+        let rate = match &self.last_fit {
+            Some((last, at)) if frame_no > *at && frame_no - at <= MAX_RATE_FRAMES => {
+                let dt = (frame_no - at) as f64 / self.fps;
+                Some(Readout::rate_between(&last.rotation, &f.rotation, dt))
+            }
+            _ => None,
+        };
+        let sigma = match (rate, self.last_rate) {
+            (Some(r), Some(before)) => RATE_LAG_FACTOR * (r - before).norm(),
+            _ => 0.0,
+        };
+        self.last_rate = rate;
+        (rate.unwrap_or_else(Vector3::zeros), sigma)
+    }
+
     /// Maps one frame.
     pub fn process(&mut self, frame: Gray<'_>) -> DeckMapping {
         let n = self.tracker.len();
@@ -523,11 +574,16 @@ impl DeckMapper {
         }
         let frame_no = self.frame;
         self.frame += 1;
+        // This frame's pixels were carried at the rate known before it; the
+        // next frame's are carried at the rate this fit gives.
+        let readout = self.readout;
         let (fit, held, trusted, quality) = match fitted {
             Some((f, used)) => {
                 let good = used.len() >= self.params.min_landmarks_good
                     && f.rms <= self.params.max_rms_good_px;
+                let (rate, sigma) = self.next_rate(&f, frame_no);
                 self.last_fit = Some((f.clone(), frame_no));
+                self.readout = self.readout.with_rate(rate, sigma);
                 (
                     Some(f),
                     0,
@@ -559,6 +615,7 @@ impl DeckMapper {
             intrinsics: self.intrinsics,
             distortion: self.distortion,
             common_mode_px: self.params.common_mode_px,
+            readout,
         }
     }
 }

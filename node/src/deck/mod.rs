@@ -15,6 +15,9 @@
 //!   refinement, outlier rejection, and covariance.
 //! - [`tracker`]: drift-free landmark tracking against each landmark's
 //!   first-frame appearance, loss and re-acquisition.
+//! - [`readout`]: under a rolling shutter, each pixel carried to the
+//!   frame's time by the camera's turn since (the rate from the last two
+//!   fits).
 //! - [`mapping`]: the per-frame [`mapping::DeckMapping`] with its quality
 //!   state, mapping pixels to deck X/Y with a 2×2 covariance.
 //! - [`geometry`]: road and travel directions, the camera's shoulder and
@@ -26,6 +29,7 @@ pub mod lk;
 pub mod mapping;
 pub mod pose;
 pub mod pyramid;
+pub mod readout;
 pub mod tracker;
 pub mod undistort;
 
