@@ -79,7 +79,7 @@ impl Readout {
     /// deck→camera rotation `earlier` to `later` in `dt` seconds; zero for
     /// a `dt` that is not positive.
     pub fn rate_between(earlier: &Matrix3<f64>, later: &Matrix3<f64>, dt: f64) -> Vector3<f64> {
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return Vector3::zeros();
         }
         let turn = Rotation3::from_matrix(&(later * earlier.transpose()));
