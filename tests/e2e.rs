@@ -6,7 +6,8 @@
 //!
 //! In CI: `t07` on cameras 4 (N) and 6 (S), which look at the same stretch
 //! of deck from the two shoulders — the chain works and its outputs agree;
-//! and the accuracy bars on those two, on all 16 cameras of `t07`, and on
+//! and the accuracy bars on those two, on all 16 cameras of `t07` under a
+//! rolling shutter of 20 ms readout, and on
 //! `t09` (two trucks passing) on the two camera pairs at the middle of the
 //! bridge (X = 42 and 58 m). On demand (`--ignored`, minutes): `t13` (a
 //! lane change), whose bars are not met yet.
@@ -25,6 +26,7 @@ use deckwatch_proto::message::{
     fused_tires_key, fused_vehicles_key, FusedTiresMessage, PassageMessage,
 };
 use deckwatch_proto::truth::read_truth;
+use deckwatch_proto::Sensor;
 use deckwatch_testkit::{run_ok, workspace_binary, zenoh_loopback, Link};
 
 /// Renders, replays and aggregates; returns what came out.
@@ -35,8 +37,18 @@ fn run_t07_cameras_4_and_6() -> Outcome {
 /// `scenario` on `cameras` through the chain; the score's coverage counts
 /// the truth frames with the vehicle wholly in `covered_x`.
 fn run_chain(scenario: &str, cameras: &[u32], covered_x: Option<(f64, f64)>) -> Outcome {
+    run_chain_with(scenario, cameras, covered_x, Sensor::GLOBAL)
+}
+
+/// [`run_chain`] with every camera's row timing `sensor`.
+fn run_chain_with(
+    scenario: &str,
+    cameras: &[u32],
+    covered_x: Option<(f64, f64)>,
+    sensor: Sensor,
+) -> Outcome {
     let aggregator = workspace_binary("deckwatch-aggregator");
-    let rig = Rig::render(scenario, cameras);
+    let rig = Rig::render_with(scenario, cameras, sensor);
     let (dir, out, bridge) = (&rig.dir, &rig.render, &rig.bridge);
     let agg_out = dir.path().join("agg");
     let agg_cfg = rig.aggregator_config("aggregator", &agg_out);
@@ -254,12 +266,13 @@ fn t07_cameras_4_and_6_meet_the_end_to_end_bars() {
     assert_bars(&run_chain("t07", &[4, 6], Some((26.0, 70.0))), 1);
 }
 
-/// Met (p50 2.0, p95 3.0, max 3.3 cm), so it runs with the others: about
-/// 3 minutes on two cores.
+/// Under the rolling shutter of a Pi camera (20 ms readout), every tire
+/// point at its own row's time: about 3 minutes on two cores.
 #[test]
-fn t07_on_all_16_cameras_meets_the_end_to_end_bars() {
+fn t07_on_all_16_cameras_under_a_rolling_shutter_meets_the_end_to_end_bars() {
     let all: Vec<u32> = (0..16).collect();
-    assert_bars(&run_chain("t07", &all, Some((0.0, 122.0))), 1);
+    let rolling = Sensor::rolling(20.0);
+    assert_bars(&run_chain_with("t07", &all, Some((0.0, 122.0)), rolling), 1);
 }
 
 /// The two pairs at X = 42 and 58 m look east over about X 45–90 m; the

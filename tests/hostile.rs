@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use deckwatch_e2e::{outputs, stop_aggregator, tail, until, wait_nodes, Rig};
-use deckwatch_proto::message::TiresMessage;
+use deckwatch_proto::message::{TiresMessage, TIRES_VERSION};
 use zenoh::Wait;
 
 /// The configured camera no node plays: silent in the undisturbed run,
@@ -81,7 +81,8 @@ fn hostile(rig: &Rig, m: &TiresMessage) -> Vec<(String, Vec<u8>, &'static str)> 
         ),
         (
             real.clone(),
-            text.replace("\"1.2\"", "\"2.0\"").into_bytes(),
+            text.replace(&format!("\"{TIRES_VERSION}\""), "\"2.0\"")
+                .into_bytes(),
             "Version",
         ),
         (real.clone(), vec![b'{'; 1_500_000], "Oversize"),

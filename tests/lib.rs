@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use deckwatch_proto::stream::RecordedStream;
 use deckwatch_testkit::{
-    free_port, ort_library, render_scenario, workspace_binary, workspace_root, KillOnDrop,
+    free_port, ort_library, render_scenario_with, workspace_binary, workspace_root, KillOnDrop,
 };
 
 /// A scenario rendered on some cameras in a temporary directory, a
@@ -42,13 +42,27 @@ impl Rig {
         Self::render_in(&std::env::temp_dir(), scenario, cameras)
     }
 
+    /// [`Rig::render`] with every camera's row timing `sensor`.
+    pub fn render_with(scenario: &str, cameras: &[u32], sensor: deckwatch_proto::Sensor) -> Self {
+        Self::render_in_with(&std::env::temp_dir(), scenario, cameras, sensor)
+    }
+
     /// [`Rig::render`] in a temporary directory under `parent` (created).
     pub fn render_in(parent: &Path, scenario: &str, cameras: &[u32]) -> Self {
+        Self::render_in_with(parent, scenario, cameras, deckwatch_proto::Sensor::GLOBAL)
+    }
+
+    fn render_in_with(
+        parent: &Path,
+        scenario: &str,
+        cameras: &[u32],
+        sensor: deckwatch_proto::Sensor,
+    ) -> Self {
         std::fs::create_dir_all(parent)
             .unwrap_or_else(|e| panic!("creating {}: {e}", parent.display()));
         let dir = tempfile::tempdir_in(parent).expect("a temporary directory");
         let render = dir.path().join("render");
-        render_scenario(scenario, cameras, &render);
+        render_scenario_with(scenario, cameras, &render, sensor);
         let streams: Vec<PathBuf> = cameras
             .iter()
             .map(|c| render.join(format!("cam{c:02}")))

@@ -408,7 +408,7 @@ impl Admission {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use deckwatch_proto::message::{MappingInfo, MappingState, TireObservation};
+    use deckwatch_proto::message::{MappingInfo, MappingState, TireObservation, TIRES_VERSION};
     use deckwatch_proto::Side;
 
     fn admission() -> Admission {
@@ -529,7 +529,7 @@ mod tests {
         assert_eq!(r.cause, Cause::Malformed);
         let v2 = String::from_utf8(message().encode())
             .unwrap()
-            .replace("\"1.2\"", "\"2.0\"");
+            .replace(&format!("\"{TIRES_VERSION}\""), "\"2.0\"");
         let r = admission()
             .check(Some(KEY), "t", v2.as_bytes())
             .unwrap_err();

@@ -429,6 +429,7 @@ pub fn merge_file(cfg: &AggregatorConfig, messages: &Path) -> Result<Report> {
 mod tests {
     use std::path::PathBuf;
 
+    use deckwatch_proto::message::TIRES_VERSION;
     use deckwatch_proto::Side;
 
     use super::*;
@@ -639,7 +640,7 @@ mod tests {
                 key_a.clone(),
                 String::from_utf8(template.encode())
                     .unwrap()
-                    .replace("\"1.2\"", "\"2.0\"")
+                    .replace(&format!("\"{TIRES_VERSION}\""), "\"2.0\"")
                     .into_bytes(),
                 Cause::Version,
             ),

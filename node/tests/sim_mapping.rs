@@ -69,7 +69,14 @@ fn disturbed(image: &deckwatch_sim::render::Image, u: f64, v: f64) -> bool {
 
 /// The first `frames` frames of `scenario` on camera `cam`.
 fn run_frames(scenario: &str, cam: u32, sway: f64, frames: u64) -> Scores {
-    run_with(scenario, cam, sway, frames, MapperParams::default(), Sensor::GLOBAL)
+    run_with(
+        scenario,
+        cam,
+        sway,
+        frames,
+        MapperParams::default(),
+        Sensor::GLOBAL,
+    )
 }
 
 /// Under a rolling shutter the truth of each point is where it was when
@@ -353,7 +360,10 @@ fn t07_all_cameras_with_sway_under_a_rolling_shutter() {
 #[test]
 fn t13_all_cameras_with_sway() {
     let cams: Vec<u32> = (0..CAMERA_COUNT as u32).collect();
-    check("t13", &run_all("t13", &cams, DEFAULT_SWAY_DEG, Sensor::GLOBAL));
+    check(
+        "t13",
+        &run_all("t13", &cams, DEFAULT_SWAY_DEG, Sensor::GLOBAL),
+    );
 }
 
 #[test]

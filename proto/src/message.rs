@@ -747,10 +747,37 @@ mod tests {
         assert_eq!((m.seq, m.sequence()), (Some(17), 17));
         let old = String::from_utf8(m.encode())
             .unwrap()
-            .replace("\"version\":\"1.2\"", "\"version\":\"1.1\"")
+            .replace(
+                &format!("\"version\":\"{TIRES_VERSION}\""),
+                "\"version\":\"1.1\"",
+            )
             .replace(",\"seq\":17", "");
         let d = TiresMessage::decode("k", old.as_bytes()).unwrap();
         assert_eq!((d.seq, d.sequence(), d.end_of_stream), (None, 17, false));
+    }
+
+    #[test]
+    fn a_tire_without_its_own_time_is_at_its_frames() {
+        let mut m = sample();
+        let tire = &mut m.vehicles[0].tires[0];
+        tire.time_ns = Some(m.gps_ns + 12_345);
+        let text = String::from_utf8(m.encode()).unwrap();
+        assert!(
+            text.contains(&format!("\"time_ns\":{}", m.gps_ns + 12_345)),
+            "{text}"
+        );
+        let d = TiresMessage::decode("k", text.as_bytes()).unwrap();
+        assert_eq!(d.vehicles[0].tires[0].time_ns(d.gps_ns), m.gps_ns + 12_345);
+        // A 1.2 message has none: the frame's time.
+        let old = text
+            .replace(
+                &format!("\"version\":\"{TIRES_VERSION}\""),
+                "\"version\":\"1.2\"",
+            )
+            .replace(&format!(",\"time_ns\":{}", m.gps_ns + 12_345), "");
+        let d = TiresMessage::decode("k", old.as_bytes()).unwrap();
+        assert_eq!(d.vehicles[0].tires[0].time_ns, None);
+        assert_eq!(d.vehicles[0].tires[0].time_ns(d.gps_ns), d.gps_ns);
     }
 
     #[test]
