@@ -13,11 +13,12 @@
 # deploy/eval.sh build them first. Env: DECKWATCH_ORT_LIB (ONNX Runtime
 # library), DECKWATCH_PORT (Zenoh port on 127.0.0.1, default 17447),
 # DECKWATCH_VEHICLE_MODEL, DECKWATCH_TIRE_MODEL (candidate ONNX models
-# instead of the committed ones under models/).
+# instead of the committed ones under models/), RENDER_ARGS (more
+# `deckwatch-sim render` options, e.g. "--shutter rolling --readout-ms 20").
 set -euo pipefail
 
 if [ $# -lt 3 ]; then
-  sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//' >&2
+  sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//' >&2
   exit 2
 fi
 SCENARIO="$1"
@@ -42,7 +43,8 @@ if [ "$CAMERAS" != "all" ]; then CAMS_ARG=(--cameras "$CAMERAS"); fi
 step "rendering $SCENARIO on cameras $CAMERAS into $OUT/render"
 rm -rf "$OUT"
 mkdir -p "$OUT"
-"$BIN/deckwatch-sim" render --scenario "$SCENARIO" "${CAMS_ARG[@]}" --png-every 30 --out "$OUT/render"
+read -r -a EXTRA <<< "${RENDER_ARGS:-}"
+"$BIN/deckwatch-sim" render --scenario "$SCENARIO" "${CAMS_ARG[@]}" --png-every 30 "${EXTRA[@]}" --out "$OUT/render"
 
 mapfile -t CAMS < <(cd "$OUT/render" && ls -d cam[0-9][0-9] | sort)
 BRIDGE="$(sed -n 's/^bridge = "\(.*\)"/\1/p' "$OUT/render/${CAMS[0]}/camera.toml")"

@@ -1,6 +1,7 @@
 //! Rendering speed: one 1280×720 frame of `t07` with the truck in view of
-//! camera 4 (frame 40: the truck passes the camera), on one core; and the
-//! H.264 encoding of that frame.
+//! camera 4 (frame 40: the truck passes the camera), on one core, with a
+//! global and with a 20 ms rolling shutter; and the H.264 encoding of that
+//! frame.
 //!
 //! `cargo bench -p deckwatch-sim --bench render`
 
@@ -25,6 +26,18 @@ fn bench(c: &mut Criterion) {
             render_frame(&mut renderer, &rig, &motions, &look, 1, 40 + k % 2).rgb[0]
         })
     });
+    let rolling = rig
+        .clone()
+        .with_sensor(deckwatch_proto::Sensor::rolling(20.0));
+    c.bench_function(
+        "render t07 cam04 frame 40 (1280x720), 20 ms rolling shutter",
+        |b| {
+            b.iter(|| {
+                k += 1;
+                render_frame(&mut renderer, &rolling, &motions, &look, 1, 40 + k % 2).rgb[0]
+            })
+        },
+    );
     let rgb = render_frame(&mut renderer, &rig, &motions, &look, 1, 40)
         .rgb
         .clone();
