@@ -89,8 +89,8 @@ impl Look {
 
     /// Light factor of a surface with normal `n`, normalised so that the
     /// sunlit deck shows its albedo times the sun's colour.
-    fn shade(&self, n: Vec3) -> f32 {
-        let l = self.sun_dir();
+    /// (`l`: [`Look::sun_dir`], computed once for all of a band's triangles.)
+    fn shade(&self, l: Vec3, n: Vec3) -> f32 {
         let a = f64::from(self.ambient);
         let deck = a + (1.0 - a) * l.z.max(0.05);
         ((a + (1.0 - a) * n.dot(l).max(0.0)) / deck) as f32 * self.intensity
@@ -402,8 +402,9 @@ impl Renderer {
         }
         self.shadows(pose, look, rows.clone());
         let tris = std::mem::take(&mut self.tris);
+        let sun = look.sun_dir();
         for t in &tris {
-            let rgb = look.lit(t.rgb, look.shade(t.normal));
+            let rgb = look.lit(t.rgb, look.shade(sun, t.normal));
             self.raster_tri(
                 pose,
                 t,
@@ -638,6 +639,9 @@ impl Renderer {
                 let s = p.z / l.z;
                 [p.x - s * l.x, p.y - s * l.y]
             }));
+            if !self.may_reach(pose, &pts2, &rows) {
+                continue;
+            }
             let hull = convex_hull(&mut pts2);
             if hull.len() < 3 {
                 continue;
@@ -671,6 +675,41 @@ impl Renderer {
                 }
             }
         }
+    }
+
+    /// Whether deck points `pts` (their bounding box) may cover image rows
+    /// `rows`: false only when the box is wholly in front of the camera and
+    /// its image lies above or below them (a shadow band of a rolling
+    /// shutter need not hull a caster whose shadow falls elsewhere).
+    fn may_reach(
+        &self,
+        pose: &CameraPose,
+        pts: &[[f64; 2]],
+        rows: &std::ops::Range<usize>,
+    ) -> bool {
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for p in pts {
+            x0 = x0.min(p[0]);
+            x1 = x1.max(p[0]);
+            y0 = y0.min(p[1]);
+            y1 = y1.max(p[1]);
+        }
+        let (mut v0, mut v1) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (x, y) in [(x0, y0), (x0, y1), (x1, y0), (x1, y1)] {
+            let c = pose.to_cam(v3(x, y, 0.0));
+            if c.z.is_nan() || c.z < ZNEAR {
+                return true;
+            }
+            let v = self.to_screen(c)[1];
+            v0 = v0.min(v);
+            v1 = v1.max(v);
+        }
+        v1 >= rows.start as f64 - 1.0 && v0 <= rows.end as f64
     }
 
     fn to_screen(&self, p: Vec3) -> [f64; 3] {
