@@ -128,13 +128,17 @@ fn hostile(rig: &Rig, m: &TiresMessage) -> Vec<(String, Vec<u8>, &'static str)> 
             "Bounds",
         ),
         (real.clone(), edit(&|b| b.gps_ns = i64::MIN), "Bounds"),
-        (
-            real.clone(),
-            edit(&|b| b.gps_ns += 10 * year_ns),
-            "FarFuture",
-        ),
-        (real, edit(&|b| b.gps_ns -= year_ns), "FarPast"),
+        (real.clone(), edit(&|b| shift(b, 10 * year_ns)), "FarFuture"),
+        (real, edit(&|b| shift(b, -year_ns)), "FarPast"),
     ]
+}
+
+/// The message's times, its frame's and every tire's, `by` ns later.
+fn shift(m: &mut TiresMessage, by: i64) {
+    m.gps_ns += by;
+    for t in m.vehicles.iter_mut().flat_map(|v| &mut v.tires) {
+        t.time_ns = t.time_ns.map(|x| x + by);
+    }
 }
 
 /// One run; `attack` sends the bad messages while the nodes replay.
