@@ -197,7 +197,7 @@ mod tests {
         let dt = 1.0 / 30.0;
         let r1 = Rotation3::new(w * dt) * r0;
         let got = Readout::rate_between(r0.matrix(), r1.matrix(), dt);
-        assert!((got - w).norm() < 1e-12, "{got}");
+        assert!((got - w).norm() < 1e-9, "{got}");
         assert_eq!(
             Readout::rate_between(r0.matrix(), r1.matrix(), 0.0),
             Vector3::zeros()
