@@ -24,7 +24,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, Context, Result};
 use deckwatch_proto::message::{
     status_key, tires_key, MappingInfo, StageTimings, StatusMessage, TiresMessage,
 };
@@ -135,7 +135,7 @@ fn open_live(cfg: &NodeConfig, cam: &CameraConfig) -> Result<Box<dyn Capture>> {
         #[cfg(not(feature = "v4l2"))]
         CaptureSection::V4l2 { device } => {
             let _ = cam;
-            bail!(
+            anyhow::bail!(
                 "capture.kind = \"v4l2\" ({}): this build has no V4L2 back-end (cargo feature `v4l2`)",
                 device.display()
             )
@@ -147,7 +147,7 @@ fn open_live(cfg: &NodeConfig, cam: &CameraConfig) -> Result<Box<dyn Capture>> {
         #[cfg(not(feature = "libcamera"))]
         CaptureSection::Libcamera(_) => {
             let _ = cam;
-            bail!(
+            anyhow::bail!(
                 "{}: capture.kind = \"libcamera\": this build has no libcamera back-end (cargo feature `libcamera`: libcamera >= 0.4, e.g. the Pi build of deploy/pi.sh); use kind = \"v4l2\" here",
                 cfg.source.display()
             )
