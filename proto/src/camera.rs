@@ -173,7 +173,7 @@ impl Sensor {
         first_row: FirstRow::Top,
     };
 
-    /// A rolling shutter that reads `height` rows, first row at the top, in
+    /// A rolling shutter that reads its frame, first row at the top, in
     /// `readout_ms` milliseconds.
     pub fn rolling(readout_ms: f64) -> Self {
         Self {

@@ -440,25 +440,25 @@ impl Renderer {
         tris.clear();
         mesh::vehicle_tris(&mut tris, i, v);
         let l = look.sun_dir();
-        let mut span = (f64::INFINITY, f64::NEG_INFINITY);
-        let whole = (f64::NEG_INFINITY, f64::INFINITY);
-        for p in tris.iter().flat_map(|t| t.p) {
+        let mut span = Some((f64::INFINITY, f64::NEG_INFINITY));
+        let points = tris.iter().flat_map(|t| t.p).flat_map(|p| {
             let shadow = (l.z > 0.05).then(|| {
-                let s = p.z / l.z;
-                v3(p.x - s * l.x, p.y - s * l.y, 0.0)
+                let [x, y] = along_sun(l, p);
+                v3(x, y, 0.0)
             });
-            for q in std::iter::once(p).chain(shadow) {
-                let c = pose.to_cam(q);
-                if c.z < ZNEAR {
-                    span = whole;
-                    break;
-                }
-                let row = self.to_screen(c)[1];
-                span = (span.0.min(row), span.1.max(row));
+            std::iter::once(p).chain(shadow)
+        });
+        for q in points {
+            let c = pose.to_cam(q);
+            if c.z < ZNEAR {
+                span = None;
+                break;
             }
+            let row = self.to_screen(c)[1];
+            span = span.map(|(lo, hi)| (lo.min(row), hi.max(row)));
         }
         self.tris = tris;
-        span
+        span.unwrap_or((f64::NEG_INFINITY, f64::INFINITY))
     }
 
     #[inline(never)]
@@ -635,10 +635,7 @@ impl Renderer {
         let mut pts2 = Vec::new();
         for caster in &casters {
             pts2.clear();
-            pts2.extend(caster.iter().map(|p| {
-                let s = p.z / l.z;
-                [p.x - s * l.x, p.y - s * l.y]
-            }));
+            pts2.extend(caster.iter().map(|&p| along_sun(l, p)));
             if !self.may_reach(pose, &pts2, &rows) {
                 continue;
             }
@@ -834,6 +831,13 @@ impl Renderer {
             }
         }
     }
+}
+
+/// Where point `p`'s shadow falls on the road plane (Z = 0) with the sun
+/// in direction `l`.
+fn along_sun(l: Vec3, p: Vec3) -> [f64; 2] {
+    let s = p.z / l.z;
+    [p.x - s * l.x, p.y - s * l.y]
 }
 
 /// Clips a convex polygon in camera coordinates to `z ≥ ZNEAR`.

@@ -71,10 +71,6 @@ impl Readout {
         self.rate_sigma * dt * self.intrinsics.fx.max(self.intrinsics.fy)
     }
 
-    pub fn rate(&self) -> Vector3<f64> {
-        self.rate
-    }
-
     /// The rotation rate (rad/s, camera frame) that turns a camera from the
     /// deck→camera rotation `earlier` to `later` in `dt` seconds; zero for
     /// a `dt` that is not positive.
