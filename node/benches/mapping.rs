@@ -1,13 +1,18 @@
-//! Phase 1 per frame on a Raspberry Pi's budget: tracking 8 landmarks and
-//! solving the homography on a 1280×720 frame (`t07` camera 4, frame 36,
-//! with sway), from templates taken in frame 0.
+//! Stage 1 per frame (what the node does on every frame, models or not) on
+//! a 1280×720 frame of `t07` camera 4 with sway, in the state the frames
+//! before it left (templates from frame 0): all of the camera's landmark
+//! corners tracked and the deck mapping fitted, from the RGB frame as
+//! captured; then the motion test; then both, as `DeckStage` runs them.
+//! Frame 36 has the truck in view, frame 150 an empty deck.
 //!
 //! `cargo bench -p deckwatch-node --bench mapping`
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 use deckwatch_node::deck::mapping::{DeckMapper, MapperParams};
-use deckwatch_node::image::{rgb_to_gray, Gray};
+use deckwatch_node::image::Rgb;
+use deckwatch_node::motion::{MotionGate, MotionParams};
+use deckwatch_node::pipeline::DeckStage;
 use deckwatch_sim::record::render_frame;
 use deckwatch_sim::render::{Look, Renderer};
 use deckwatch_sim::scenario::Scenario;
@@ -17,41 +22,65 @@ fn bench(c: &mut Criterion) {
     let scen = Scenario::preset("t07").expect("t07");
     let motions = scen.motions();
     let rig = Rig::new(4, 1, DEFAULT_SWAY_DEG, 1280, 720).expect("camera 4");
-    let mut cfg = rig.camera_config();
-    // Eight landmarks spread over the view: corners of different bars.
-    let step = (cfg.landmarks.len() / 8).max(1);
-    cfg.landmarks = cfg
-        .landmarks
-        .iter()
-        .step_by(step)
-        .take(8)
-        .cloned()
-        .collect();
+    let cfg = rig.camera_config();
     let mut r = Renderer::new(rig.model);
-    let (mut g0, mut g1) = (Vec::new(), Vec::new());
-    rgb_to_gray(
-        &render_frame(&mut r, &rig, &motions, &Look::default(), 1, 0).rgb,
-        &mut g0,
+    let mut render = |k| {
+        render_frame(&mut r, &rig, &motions, &Look::default(), 1, k)
+            .rgb
+            .clone()
+    };
+    let f0 = render(0);
+    let first = Rgb::new(1280, 720, &f0).expect("frame 0");
+    let mut mapper = DeckMapper::new(&cfg, first, MapperParams::default()).expect("mapper");
+    let mut stage = DeckStage::new(
+        cfg.clone(),
+        MapperParams::default(),
+        MotionParams::default(),
     );
-    rgb_to_gray(
-        &render_frame(&mut r, &rig, &motions, &Look::default(), 1, 36).rgb,
-        &mut g1,
-    );
-    let f0 = Gray::new(1280, 720, &g0).expect("frame 0");
-    let f1 = Gray::new(1280, 720, &g1).expect("frame 36");
-    let mapper = DeckMapper::new(&cfg, f0, MapperParams::default()).expect("mapper");
-    c.bench_function("track 8 landmarks + homography (1280x720)", |b| {
-        b.iter_batched(
-            || mapper.clone(),
-            |mut m| m.process(f1).trusted.len(),
-            criterion::BatchSize::SmallInput,
-        )
-    });
+    let mut gate = MotionGate::new(MotionParams::default());
+    let mut g = c.benchmark_group("stage 1 (t07 cam04, 1280x720)");
+    g.sample_size(50);
+    let mut done = 0;
+    for k in [36, 150] {
+        // The frames before this one, through each benchmarked state.
+        for j in done..k {
+            let rgb = render(j);
+            let img = Rgb::new(1280, 720, &rgb).expect("frame");
+            let mapping = mapper.process(img);
+            gate.update(img.into(), &mapping);
+            stage.process(&img, j).expect("stage 1");
+        }
+        done = k;
+        let rgb = render(k);
+        let img = Rgb::new(1280, 720, &rgb).expect("frame");
+        g.bench_function(
+            format!("frame {k}: {} landmarks + mapping", cfg.landmarks.len()),
+            |b| {
+                b.iter_batched(
+                    || mapper.clone(),
+                    |mut m| m.process(img).trusted.len(),
+                    BatchSize::SmallInput,
+                )
+            },
+        );
+        let mapping = mapper.clone().process(img);
+        g.bench_function(format!("frame {k}: motion test"), |b| {
+            b.iter_batched(
+                || gate.clone(),
+                |mut gate| gate.update(img.into(), &mapping).moving,
+                BatchSize::SmallInput,
+            )
+        });
+        g.bench_function(format!("frame {k}: stage 1 (both)"), |b| {
+            b.iter_batched(
+                || stage.clone(),
+                |mut s| s.process(&img, k).map(|m| m.moving),
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    g.finish();
 }
 
-criterion_group! {
-    name = benches;
-    config = Criterion::default().sample_size(50);
-    targets = bench
-}
+criterion_group!(benches, bench);
 criterion_main!(benches);

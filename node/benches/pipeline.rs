@@ -14,7 +14,7 @@ use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use deckwatch_node::deck::mapping::{DeckMapper, MapperParams};
 use deckwatch_node::detect::onnx::{Runtime, YoloModel};
 use deckwatch_node::detect::yolo::{DecodeParams, Task};
-use deckwatch_node::image::{rgb_to_gray, Gray, Region, Rgb};
+use deckwatch_node::image::{Region, Rgb};
 use deckwatch_node::tires::contact::contact_point;
 use deckwatch_node::track::appearance::{ColourHistogram, Embedder};
 use deckwatch_node::track::deepsort::{DeepSort, DeepSortParams, TrackInput, TrackState};
@@ -87,17 +87,17 @@ fn bench(c: &mut Criterion) {
         tracker.update(&inp);
     }
     let img = Rgb::new(1280, 720, &frames[k]).expect("frame");
-    let (mut g0, mut gk) = (Vec::new(), Vec::new());
-    rgb_to_gray(&frames[0], &mut g0);
-    rgb_to_gray(&frames[k], &mut gk);
-    let mapper = DeckMapper::new(
+    // The mapping in the state the frames before this one left.
+    let mut mapper = DeckMapper::new(
         &rig.camera_config(),
-        Gray::new(1280, 720, &g0).expect("frame 0"),
+        Rgb::new(1280, 720, &frames[0]).expect("frame 0"),
         MapperParams::default(),
     )
     .expect("mapper");
-    let gray = Gray::new(1280, 720, &gk).expect("frame");
-    let mapping = mapper.clone().process(gray);
+    for rgb in &frames[..k] {
+        mapper.process(Rgb::new(1280, 720, rgb).expect("frame"));
+    }
+    let mapping = mapper.clone().process(img);
 
     let mut g = c.benchmark_group(format!("pipeline t07 cam04 frame {k}"));
     g.sample_size(20);
@@ -200,7 +200,7 @@ fn bench(c: &mut Criterion) {
         |b| {
             b.iter_batched(
                 || mapper.clone(),
-                |mut m| m.process(gray).trusted.len(),
+                |mut m| m.process(img).trusted.len(),
                 BatchSize::SmallInput,
             )
         },

@@ -1,7 +1,7 @@
 //! Replay throughput: frames per second of `deckwatch-node replay --pace
-//! fast` on `t07` camera 4 (1280×720, one intra-op thread), the real
+//! fast` on `t07` camera 4 (1280×720, one intra-op thread unless said), the real
 //! binary publishing into a real Zenoh subscriber on loopback; with the
-//! motion gate on (the default) and off. Then, from the library, where the
+//! motion gate on (the default) and off, and with two intra-op threads. Then, from the library, where the
 //! time goes per frame: decoding, and the pipeline on frames with a vehicle
 //! in view and on frames of an empty deck, gate on and off.
 //!
@@ -85,14 +85,20 @@ fn main() {
     eprintln!("rendering t07 camera 4 …");
     render_stream("t07", 4, &stream);
     let cam = RecordedStream::open(&stream).unwrap().camera;
-    for (label, extra) in [
-        ("motion gate on ", ""),
-        ("motion gate off", "\n[motion]\nenabled = false\n"),
-        ("gate on, 16 landmarks", "\n[mapping]\nmax_landmarks = 16\n"),
+    for (label, extra, threads) in [
+        ("motion gate on ", "", 1),
+        ("motion gate off", "\n[motion]\nenabled = false\n", 1),
+        ("gate on, 2 intra-op threads", "", 2),
     ] {
         let cfg_dir = tempfile::tempdir().unwrap();
         let port = free_port();
         let config = common::node_config(cfg_dir.path(), &cam.bridge, &cam.camera, port, extra);
+        let text = std::fs::read_to_string(&config).unwrap();
+        let text = text.replace(
+            "[models]\n",
+            &format!("[models]\nintra_threads = {threads}\n"),
+        );
+        std::fs::write(&config, text).unwrap();
         let runs: Vec<(f64, f64)> = (0..RUNS)
             .map(|_| replay_fps(&config, &stream, port))
             .collect();

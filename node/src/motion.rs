@@ -16,7 +16,7 @@ use deckwatch_proto::message::MappingState;
 use serde::{Deserialize, Serialize};
 
 use crate::deck::mapping::DeckMapping;
-use crate::image::Gray;
+use crate::deck::pyramid::Source;
 
 /// Spacing of the sampling grid on the first frame, pixels.
 pub const GRID_STEP_PX: usize = 8;
@@ -70,25 +70,26 @@ pub struct Motion {
     pub compared: usize,
 }
 
-fn bilinear(img: &Gray<'_>, u: f64, v: f64) -> Option<f32> {
-    if !(u >= 0.0 && v >= 0.0) {
+/// The mean of the bilinear samples at `(u ± 1, v ± 1)`: separable
+/// weights over the 4 × 4 pixels around `(u, v)`; `None` unless all are in
+/// the image.
+fn sample(img: &Source<'_>, u: f64, v: f64) -> Option<f32> {
+    if !(u >= 1.0 && v >= 1.0) {
         return None;
     }
-    let (x0, y0) = (u.floor() as usize, v.floor() as usize);
-    if x0 + 1 >= img.width || y0 + 1 >= img.height {
+    // Truncation is the floor here (both are at least 1).
+    let (x0, y0) = (u as usize, v as usize);
+    if x0 + 2 >= img.width() || y0 + 2 >= img.height() {
         return None;
     }
     let (fx, fy) = ((u - x0 as f64) as f32, (v - y0 as f64) as f32);
-    let at = |x: usize, y: usize| f32::from(img.data[y * img.width + x]);
-    let top = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
-    let bottom = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
-    Some(top * (1.0 - fy) + bottom * fy)
-}
-
-fn sample(img: &Gray<'_>, u: f64, v: f64) -> Option<f32> {
+    let wx = [1.0 - fx, fx, 1.0 - fx, fx];
+    let wy = [1.0 - fy, fy, 1.0 - fy, fy];
+    let block = img.block::<4>(x0 - 1, y0 - 1);
     let mut s = 0.0;
-    for (du, dv) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-        s += bilinear(img, u + du, v + dv)?;
+    for (row, wy) in block.iter().zip(wy) {
+        let r: f32 = row.iter().zip(wx).map(|(&p, w)| f32::from(p) * w).sum();
+        s += r * wy;
     }
     Some(s / 4.0)
 }
@@ -104,7 +105,7 @@ impl MotionGate {
     }
 
     /// Compares this frame with the previous one.
-    pub fn update(&mut self, img: Gray<'_>, mapping: &DeckMapping) -> Motion {
+    pub fn update(&mut self, img: Source<'_>, mapping: &DeckMapping) -> Motion {
         let moving = Motion {
             moving: true,
             changed: 1.0,
@@ -115,8 +116,8 @@ impl MotionGate {
             return moving;
         }
         if self.grid.is_empty() {
-            for v in (GRID_STEP_PX / 2..img.height).step_by(GRID_STEP_PX) {
-                for u in (GRID_STEP_PX / 2..img.width).step_by(GRID_STEP_PX) {
+            for v in (GRID_STEP_PX / 2..img.height()).step_by(GRID_STEP_PX) {
+                for u in (GRID_STEP_PX / 2..img.width()).step_by(GRID_STEP_PX) {
                     if let Some(p) = mapping.map(u as f64, v as f64, [[0.0; 2]; 2]) {
                         self.grid.push([p.x, p.y]);
                     }

@@ -26,7 +26,7 @@ use crate::detect::onnx::{ms, YoloModel};
 use crate::detect::yolo::DecodeParams;
 use crate::detect::DetectError;
 use crate::frame::Frame;
-use crate::image::{rgb_to_gray, Gray, Region, Rgb};
+use crate::image::{Region, Rgb};
 use crate::motion::{MotionGate, MotionParams};
 use crate::tires::stage::{LiveVehicle, TireParams, TireStage};
 use crate::track::appearance::{ColourHistogram, Embedder};
@@ -57,11 +57,11 @@ pub enum PipelineError {
 /// Stage 1 and the motion test: what must see every frame (landmark
 /// tracking follows motion from frame to frame), cheap enough to run
 /// beside capture.
+#[derive(Debug, Clone)]
 pub struct DeckStage {
     camera: CameraConfig,
     params: MapperParams,
     mapper: Option<DeckMapper>,
-    gray: Vec<u8>,
     motion: Option<MotionGate>,
 }
 
@@ -72,7 +72,7 @@ pub struct Mapped {
     /// Whether the deck changed since the previous frame (always `true`
     /// without a motion gate).
     pub moving: bool,
-    /// Milliseconds spent (grey conversion, mapping, motion test).
+    /// Milliseconds spent (mapping, motion test).
     pub mapping_ms: f64,
 }
 
@@ -82,7 +82,6 @@ impl DeckStage {
             camera,
             params,
             mapper: None,
-            gray: Vec::new(),
             motion: motion.enabled.then(|| MotionGate::new(motion)),
         }
     }
@@ -92,19 +91,22 @@ impl DeckStage {
     pub fn process(&mut self, img: &Rgb<'_>, frame: u64) -> Result<Mapped, PipelineError> {
         let frame_err = |message: String| PipelineError::Frame { frame, message };
         let t0 = Instant::now();
-        rgb_to_gray(img.data, &mut self.gray);
-        let gray = Gray::new(img.width, img.height, &self.gray)
-            .ok_or_else(|| frame_err("image size does not match its data".into()))?;
         let mapper = match &mut self.mapper {
             Some(m) => m,
             None => self.mapper.insert(
-                DeckMapper::new(&self.camera, gray, self.params)
+                DeckMapper::new(&self.camera, img, self.params)
                     .map_err(|e| frame_err(e.to_string()))?,
             ),
         };
-        let mapping = mapper.process(gray);
+        if (img.width, img.height) != (self.camera.width as usize, self.camera.height as usize) {
+            return Err(frame_err(format!(
+                "frame is {}x{} but camera {} is configured for {}x{}",
+                img.width, img.height, self.camera.camera, self.camera.width, self.camera.height
+            )));
+        }
+        let mapping = mapper.process(img);
         let moving = match &mut self.motion {
-            Some(gate) => gate.update(gray, &mapping).moving,
+            Some(gate) => gate.update(img.into(), &mapping).moving,
             None => true,
         };
         Ok(Mapped {

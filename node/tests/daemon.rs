@@ -404,10 +404,8 @@ fn the_pi_presets_are_valid_configs_that_change_only_the_budget() {
     for name in ["deploy/presets/pi4.toml", "deploy/presets/pi5.toml"] {
         let mut p = load(name);
         assert!(p.models.intra_threads > 1, "{name}: more than one core");
-        assert!(p.mapping.max_landmarks > 0, "{name}: a landmark budget");
         // Everything else is the template's.
         p.models.intra_threads = template.models.intra_threads;
-        p.mapping.max_landmarks = template.mapping.max_landmarks;
         p.track = template.track;
         p.motion = template.motion;
         p.queue = template.queue.clone();

@@ -11,6 +11,7 @@ use serde_json::Value;
 
 use deckwatch_node::deck::homography::{fit, from_four, FitOptions};
 use deckwatch_node::deck::lk::{track, LkParams, PointTemplate};
+use deckwatch_node::deck::pyramid::Pyramid;
 use deckwatch_node::deck::undistort::undistort_pixel;
 use deckwatch_node::image::Gray;
 use deckwatch_proto::{Distortion, Intrinsics};
@@ -132,6 +133,7 @@ fn optical_flow_matches_opencv_within_005_px() {
     let (w, h, a) = load_gray("lk_frame_a.png");
     let (_, _, b) = load_gray("lk_frame_b.png");
     let (ia, ib) = (Gray::new(w, h, &a).unwrap(), Gray::new(w, h, &b).unwrap());
+    let (mut pa, mut pb) = (Pyramid::new(3, 16), Pyramid::new(3, 16));
     let cases = json("lk.json");
     for case in cases["cases"].as_array().unwrap() {
         let params = LkParams {
@@ -149,8 +151,12 @@ fn optical_flow_matches_opencv_within_005_px() {
             .collect();
         let (mut compared, mut worst) = (0, 0.0f64);
         for ((p, e), &st) in pts.iter().zip(&next).zip(&status) {
-            let t = PointTemplate::new(ia, (p[0] as f32, p[1] as f32), &params);
-            let r = track(&t, ib, None);
+            let t = PointTemplate::new(
+                &mut pa.frame(ia.into()),
+                (p[0] as f32, p[1] as f32),
+                &params,
+            );
+            let r = track(&t, &mut pb.frame(ib.into()), None);
             assert_eq!(
                 r.status.is_ok(),
                 st == 1,

@@ -8,10 +8,11 @@
 //! The source side of a point (its patch, derivatives and normal matrix at
 //! every level) is a [`PointTemplate`], computed once: a landmark's template
 //! from the first frame is reused in every later frame, which is what makes
-//! tracking drift-free.
+//! tracking drift-free. Images are read through [`Levels`]: a frame's
+//! lazily built [`super::pyramid::Pyramid`], or a [`super::pyramid::Patch`]
+//! kept from an earlier frame.
 
-use super::pyramid::{level_deriv, level_size, level_window, Window};
-use crate::image::Gray;
+use super::pyramid::Levels;
 
 /// Lucas–Kanade parameters, OpenCV's names and meaning. Defaults are the
 /// thesis's (§4.1.1): 5×5 window, `max_level` 2, stop at 0.01 px or 50
@@ -42,6 +43,15 @@ impl Default for LkParams {
     }
 }
 
+impl LkParams {
+    /// The border a pyramid needs around each level for these windows:
+    /// a window may start `win` pixels outside the level, and its
+    /// derivatives read one pixel further.
+    pub fn pad(&self) -> usize {
+        self.win + 2
+    }
+}
+
 const W_BITS: i32 = 14;
 const W_BITS1: i32 = 14;
 const FLT_SCALE: f32 = 1.0 / (1 << 20) as f32;
@@ -51,29 +61,35 @@ fn descale(x: i64, n: i32) -> i64 {
     (x + (1 << (n - 1))) >> n
 }
 
+/// `x` rounded half to even, for `0 ≤ x < 2²²`: adding 2²³ leaves no
+/// fraction bits, so the addition rounds as the FPU does (to nearest, ties
+/// to even), without a library call where the target has no rounding
+/// instruction.
+#[inline]
+fn round_even(x: f32) -> i64 {
+    const M: f32 = 8_388_608.0;
+    ((x + M) - M) as i64
+}
+
+/// `⌊x⌋` for the pixel coordinates LK handles (|x| < 2³¹).
+#[inline]
+fn floor(x: f32) -> i64 {
+    let t = x as i64;
+    t - i64::from(x < t as f32)
+}
+
 /// 14-bit bilinear weights of fractional offsets `(a, b)`, as OpenCV.
 #[inline]
 fn weights(a: f32, b: f32) -> [i64; 4] {
     let s = (1 << W_BITS) as f32;
-    let w00 = ((1.0 - a) * (1.0 - b) * s).round_ties_even() as i64;
-    let w01 = (a * (1.0 - b) * s).round_ties_even() as i64;
-    let w10 = ((1.0 - a) * b * s).round_ties_even() as i64;
+    let w00 = round_even((1.0 - a) * (1.0 - b) * s);
+    let w01 = round_even(a * (1.0 - b) * s);
+    let w10 = round_even((1.0 - a) * b * s);
     [w00, w01, w10, (1 << W_BITS) - w00 - w01 - w10]
 }
 
-/// Bilinear sample of a target window at `(x, y) + fraction`, in OpenCV's
-/// fixed point: intensity × 32, rounded.
-#[inline]
-fn sample32(jw: &Window, x: i64, y: i64, w: &[i64; 4]) -> i64 {
-    let s = i64::from(jw.at(x, y)) * w[0]
-        + i64::from(jw.at(x + 1, y)) * w[1]
-        + i64::from(jw.at(x, y + 1)) * w[2]
-        + i64::from(jw.at(x + 1, y + 1)) * w[3];
-    descale(s, W_BITS1 - 5)
-}
-
 /// The source side of one point at one level.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 struct LevelTemplate {
     /// The point at this level (not shifted by the half window).
     point: (f32, f32),
@@ -84,9 +100,93 @@ struct LevelTemplate {
     a22: f32,
     d_inv: f32,
     min_eig: f32,
-    ival: Vec<i64>,
-    ix: Vec<i64>,
-    iy: Vec<i64>,
+    /// Window intensities ×32 and Scharr derivatives, bilinearly sampled
+    /// at the point (`win²` each, row-major); empty when out of the image.
+    ival: Vec<i32>,
+    ix: Vec<i32>,
+    iy: Vec<i32>,
+    /// Scratch: raw derivatives over the `(win + 1)²` pixels sampled.
+    dx: Vec<i32>,
+    dy: Vec<i32>,
+}
+
+impl LevelTemplate {
+    /// Cuts this level's template of `point` (level pixels) from `img`.
+    fn cut(&mut self, img: &mut impl Levels, level: usize, p: (f32, f32), params: &LkParams) {
+        let n = params.win;
+        let win = n as i64;
+        let half = (n / 2) as f32;
+        self.point = p;
+        self.usable = false;
+        (self.a11, self.a12, self.a22, self.d_inv, self.min_eig) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        self.ival.clear();
+        self.ix.clear();
+        self.iy.clear();
+        let (lw, lh) = img.level_size(level);
+        let (px, py) = (p.0 - half, p.1 - half);
+        let (ix0, iy0) = (floor(px), floor(py));
+        if ix0 < -win || ix0 >= lw as i64 || iy0 < -win || iy0 >= lh as i64 {
+            return;
+        }
+        let Some(v) = img.view(level, ix0 - 1, iy0 - 1, ix0 + win + 1, iy0 + win + 1) else {
+            return;
+        };
+        // OpenCV's calcSharrDeriv: raw sums (32× the derivative), zero
+        // outside the level; neighbours outside it read reflected.
+        let m = n + 1;
+        self.dx.clear();
+        self.dy.clear();
+        for y in iy0..iy0 + m as i64 {
+            for x in ix0..ix0 + m as i64 {
+                if x < 0 || y < 0 || x >= lw as i64 || y >= lh as i64 {
+                    self.dx.push(0);
+                    self.dy.push(0);
+                    continue;
+                }
+                let p = |xx: i64, yy: i64| i32::from(v.at(xx, yy));
+                let t0 = |xx: i64| (p(xx, y - 1) + p(xx, y + 1)) * 3 + p(xx, y) * 10;
+                let t1 = |xx: i64| p(xx, y + 1) - p(xx, y - 1);
+                self.dx.push(t0(x + 1) - t0(x - 1));
+                self.dy.push((t1(x - 1) + t1(x + 1)) * 3 + t1(x) * 10);
+            }
+        }
+        let w = weights(px - ix0 as f32, py - iy0 as f32);
+        let (mut a11, mut a12, mut a22) = (0f64, 0f64, 0f64);
+        for y in 0..n {
+            for x in 0..n {
+                let (gx, gy) = (ix0 + x as i64, iy0 + y as i64);
+                let pix = i64::from(v.at(gx, gy)) * w[0]
+                    + i64::from(v.at(gx + 1, gy)) * w[1]
+                    + i64::from(v.at(gx, gy + 1)) * w[2]
+                    + i64::from(v.at(gx + 1, gy + 1)) * w[3];
+                let k = y * m + x;
+                let d = |a: &[i32]| {
+                    i64::from(a[k]) * w[0]
+                        + i64::from(a[k + 1]) * w[1]
+                        + i64::from(a[k + m]) * w[2]
+                        + i64::from(a[k + m + 1]) * w[3]
+                };
+                let ival = descale(pix, W_BITS1 - 5);
+                let ixv = descale(d(&self.dx), W_BITS1);
+                let iyv = descale(d(&self.dy), W_BITS1);
+                self.ival.push(ival as i32);
+                self.ix.push(ixv as i32);
+                self.iy.push(iyv as i32);
+                a11 += (ixv * ixv) as f64;
+                a12 += (ixv * iyv) as f64;
+                a22 += (iyv * iyv) as f64;
+            }
+        }
+        self.a11 = a11 as f32 * FLT_SCALE;
+        self.a12 = a12 as f32 * FLT_SCALE;
+        self.a22 = a22 as f32 * FLT_SCALE;
+        let d = self.a11 * self.a22 - self.a12 * self.a12;
+        self.min_eig = (self.a22 + self.a11
+            - ((self.a11 - self.a22).powi(2) + 4.0 * self.a12 * self.a12).sqrt())
+            / (2 * n * n) as f32;
+        self.usable = f64::from(self.min_eig) >= params.min_eig && d >= f32::EPSILON;
+        self.d_inv = if self.usable { 1.0 / d } else { 0.0 };
+    }
 }
 
 /// The source side of a point at every level.
@@ -99,71 +199,22 @@ pub struct PointTemplate {
 
 impl PointTemplate {
     /// Builds the template of `point` in image `img`.
-    pub fn new(img: Gray<'_>, point: (f32, f32), params: &LkParams) -> Self {
-        let win = params.win as i64;
-        let half = (params.win / 2) as f32;
-        let levels = (0..=params.max_level)
-            .map(|level| {
-                let scale = 1.0 / (1u32 << level) as f32;
-                let p = (point.0 * scale, point.1 * scale);
-                let (lw, lh) = level_size(img.width, img.height, level);
-                let (px, py) = (p.0 - half, p.1 - half);
-                let (ix0, iy0) = (px.floor() as i64, py.floor() as i64);
-                let mut t = LevelTemplate {
-                    point: p,
-                    usable: false,
-                    a11: 0.0,
-                    a12: 0.0,
-                    a22: 0.0,
-                    d_inv: 0.0,
-                    min_eig: 0.0,
-                    ival: Vec::new(),
-                    ix: Vec::new(),
-                    iy: Vec::new(),
-                };
-                if ix0 < -win || ix0 >= lw as i64 || iy0 < -win || iy0 >= lh as i64 {
-                    return t;
-                }
-                let pix = level_window(img, level, ix0, iy0, params.win + 1, params.win + 1);
-                let der = level_deriv(img, level, ix0, iy0, params.win + 1, params.win + 1);
-                let w = weights(px - ix0 as f32, py - iy0 as f32);
-                let (mut a11, mut a12, mut a22) = (0f64, 0f64, 0f64);
-                for y in 0..win {
-                    for x in 0..win {
-                        let (gx, gy) = (ix0 + x, iy0 + y);
-                        let s = |f: &dyn Fn(i64, i64) -> i64| {
-                            f(gx, gy) * w[0]
-                                + f(gx + 1, gy) * w[1]
-                                + f(gx, gy + 1) * w[2]
-                                + f(gx + 1, gy + 1) * w[3]
-                        };
-                        let ival = descale(s(&|a, b| i64::from(pix.at(a, b))), W_BITS1 - 5);
-                        let ixv = descale(s(&|a, b| i64::from(der.at(a, b).0)), W_BITS1);
-                        let iyv = descale(s(&|a, b| i64::from(der.at(a, b).1)), W_BITS1);
-                        t.ival.push(ival);
-                        t.ix.push(ixv);
-                        t.iy.push(iyv);
-                        a11 += (ixv * ixv) as f64;
-                        a12 += (ixv * iyv) as f64;
-                        a22 += (iyv * iyv) as f64;
-                    }
-                }
-                t.a11 = a11 as f32 * FLT_SCALE;
-                t.a12 = a12 as f32 * FLT_SCALE;
-                t.a22 = a22 as f32 * FLT_SCALE;
-                let d = t.a11 * t.a22 - t.a12 * t.a12;
-                t.min_eig = (t.a22 + t.a11
-                    - ((t.a11 - t.a22).powi(2) + 4.0 * t.a12 * t.a12).sqrt())
-                    / (2 * params.win * params.win) as f32;
-                t.usable = f64::from(t.min_eig) >= params.min_eig && d >= f32::EPSILON;
-                t.d_inv = if t.usable { 1.0 / d } else { 0.0 };
-                t
-            })
-            .collect();
-        Self {
+    pub fn new(img: &mut impl Levels, point: (f32, f32), params: &LkParams) -> Self {
+        let mut t = Self {
             point,
             params: *params,
-            levels,
+            levels: vec![LevelTemplate::default(); params.max_level + 1],
+        };
+        t.recut(img, point);
+        t
+    }
+
+    /// Cuts this template again at `point` of `img`, reusing its buffers.
+    pub fn recut(&mut self, img: &mut impl Levels, point: (f32, f32)) {
+        self.point = point;
+        for (level, lt) in self.levels.iter_mut().enumerate() {
+            let scale = 1.0 / (1u32 << level) as f32;
+            lt.cut(img, level, (point.0 * scale, point.1 * scale), &self.params);
         }
     }
 
@@ -183,7 +234,7 @@ impl PointTemplate {
 /// Why tracking a point failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LkFailure {
-    /// The window left the image.
+    /// The window left the image (or the part of it that is available).
     OutOfImage,
     /// The level-0 window is textureless (minimum eigenvalue test).
     Textureless,
@@ -199,34 +250,40 @@ pub struct LkResult {
     pub error: f32,
 }
 
-/// Level windows of the target image, recomputed only when the point
-/// leaves the cached window.
-struct TargetLevel {
-    win: Option<Window>,
-}
-
-impl TargetLevel {
-    fn ensure(&mut self, img: Gray<'_>, level: usize, ix: i64, iy: i64, size: usize) -> &Window {
-        let need =
-            |w: &Window| w.contains(ix, iy) && w.contains(ix + size as i64, iy + size as i64);
-        if !self.win.as_ref().is_some_and(need) {
-            const MARGIN: i64 = 8;
-            self.win = Some(level_window(
-                img,
-                level,
-                ix - MARGIN,
-                iy - MARGIN,
-                size + 1 + 2 * MARGIN as usize,
-                size + 1 + 2 * MARGIN as usize,
-            ));
+/// Bilinear samples (OpenCV's fixed point: intensity × 32, rounded) of the
+/// `win × win` window at `(ix, iy)` + fraction, minus the template's,
+/// handed to `f` in the template's order.
+#[inline]
+fn window_diffs(
+    img: &mut impl Levels,
+    level: usize,
+    (ix, iy): (i64, i64),
+    w: &[i64; 4],
+    lt: &LevelTemplate,
+    win: usize,
+    mut f: impl FnMut(usize, i64),
+) -> bool {
+    let n = win as i64;
+    let Some(v) = img.view(level, ix, iy, ix + n, iy + n) else {
+        return false;
+    };
+    let mut k = 0;
+    for y in iy..iy + n {
+        for x in ix..ix + n {
+            let s = i64::from(v.at(x, y)) * w[0]
+                + i64::from(v.at(x + 1, y)) * w[1]
+                + i64::from(v.at(x, y + 1)) * w[2]
+                + i64::from(v.at(x + 1, y + 1)) * w[3];
+            f(k, descale(s, W_BITS1 - 5) - i64::from(lt.ival[k]));
+            k += 1;
         }
-        self.win.as_ref().expect("window was just set")
     }
+    true
 }
 
 /// Tracks a template into `img`, starting from `guess` (OpenCV's
 /// `OPTFLOW_USE_INITIAL_FLOW`) or from the template's own position.
-pub fn track(t: &PointTemplate, img: Gray<'_>, guess: Option<(f32, f32)>) -> LkResult {
+pub fn track(t: &PointTemplate, img: &mut impl Levels, guess: Option<(f32, f32)>) -> LkResult {
     let p = &t.params;
     let win = p.win as i64;
     let half = (p.win / 2) as f32;
@@ -257,29 +314,25 @@ pub fn track(t: &PointTemplate, img: Gray<'_>, guess: Option<(f32, f32)>) -> LkR
             }
             continue;
         }
-        let (lw, lh) = level_size(img.width, img.height, level);
-        let mut target = TargetLevel { win: None };
+        let (lw, lh) = img.level_size(level);
+        let outside =
+            |ix: i64, iy: i64| ix < -win || ix >= lw as i64 || iy < -win || iy >= lh as i64;
         let mut np = (next.0 - half, next.1 - half);
         let mut prev_delta = (0.0f32, 0.0f32);
         for j in 0..p.max_iter {
-            let (ix, iy) = (np.0.floor() as i64, np.1.floor() as i64);
-            if ix < -win || ix >= lw as i64 || iy < -win || iy >= lh as i64 {
+            let (ix, iy) = (floor(np.0), floor(np.1));
+            let w = weights(np.0 - ix as f32, np.1 - iy as f32);
+            let (mut b1, mut b2) = (0i64, 0i64);
+            if outside(ix, iy)
+                || !window_diffs(img, level, (ix, iy), &w, lt, p.win, |k, diff| {
+                    b1 += diff * i64::from(lt.ix[k]);
+                    b2 += diff * i64::from(lt.iy[k]);
+                })
+            {
                 if level == 0 {
                     status = Err(LkFailure::OutOfImage);
                 }
                 break;
-            }
-            let w = weights(np.0 - ix as f32, np.1 - iy as f32);
-            let jw = target.ensure(img, level, ix, iy, p.win);
-            let (mut b1, mut b2) = (0i64, 0i64);
-            let mut k = 0;
-            for y in 0..win {
-                for x in 0..win {
-                    let diff = sample32(jw, ix + x, iy + y, &w) - lt.ival[k];
-                    b1 += diff * lt.ix[k];
-                    b2 += diff * lt.iy[k];
-                    k += 1;
-                }
             }
             let (b1, b2) = (b1 as f32 * FLT_SCALE, b2 as f32 * FLT_SCALE);
             let delta = (
@@ -302,20 +355,16 @@ pub fn track(t: &PointTemplate, img: Gray<'_>, guess: Option<(f32, f32)>) -> LkR
         }
         if level == 0 && status.is_ok() {
             let np = (next.0 - half, next.1 - half);
-            let (ix, iy) = (np.0.floor() as i64, np.1.floor() as i64);
-            if ix < -win || ix >= lw as i64 || iy < -win || iy >= lh as i64 {
+            let (ix, iy) = (floor(np.0), floor(np.1));
+            let w = weights(np.0 - ix as f32, np.1 - iy as f32);
+            let mut sum = 0.0f32;
+            if outside(ix, iy)
+                || !window_diffs(img, level, (ix, iy), &w, lt, p.win, |_, diff| {
+                    sum += (diff as f32).abs();
+                })
+            {
                 status = Err(LkFailure::OutOfImage);
             } else {
-                let w = weights(np.0 - ix as f32, np.1 - iy as f32);
-                let jw = target.ensure(img, level, ix, iy, p.win);
-                let mut sum = 0.0f32;
-                let mut k = 0;
-                for y in 0..win {
-                    for x in 0..win {
-                        sum += ((sample32(jw, ix + x, iy + y, &w) - lt.ival[k]) as f32).abs();
-                        k += 1;
-                    }
-                }
                 error = sum / (32 * p.win * p.win) as f32;
             }
         }
@@ -330,6 +379,12 @@ pub fn track(t: &PointTemplate, img: Gray<'_>, guess: Option<(f32, f32)>) -> LkR
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::deck::pyramid::Pyramid;
+    use crate::image::Gray;
+
+    fn pyramid(params: &LkParams) -> Pyramid {
+        Pyramid::new(params.max_level, params.pad())
+    }
 
     /// A smooth blob image.
     fn blob(w: usize, h: usize, cx: f32, cy: f32) -> Vec<u8> {
@@ -350,8 +405,9 @@ mod tests {
         let ia = Gray::new(w, h, &a).unwrap();
         let ib = Gray::new(w, h, &b).unwrap();
         let params = LkParams::default();
-        let t = PointTemplate::new(ia, (37.0, 30.0), &params);
-        let r = track(&t, ib, None);
+        let (mut pa, mut pb) = (pyramid(&params), pyramid(&params));
+        let t = PointTemplate::new(&mut pa.frame(ia.into()), (37.0, 30.0), &params);
+        let r = track(&t, &mut pb.frame(ib.into()), None);
         assert!(r.status.is_ok());
         assert!(
             (r.point.0 - 40.3).abs() < 0.1 && (r.point.1 - 28.6).abs() < 0.1,
@@ -361,10 +417,25 @@ mod tests {
     }
 
     #[test]
+    fn rounding_and_floor_match_the_library_functions() {
+        for x in [
+            0.0f32, 0.5, 1.5, 2.5, 16383.5, 16384.0, 7.499_999, 1234.5001,
+        ] {
+            assert_eq!(round_even(x), x.round_ties_even() as i64, "{x}");
+        }
+        for x in [-6.0f32, -5.5, -0.25, 0.0, 0.75, 3.0, 1279.999] {
+            assert_eq!(floor(x), x.floor() as i64, "{x}");
+        }
+    }
+
+    #[test]
     fn flat_windows_are_textureless() {
         let data = vec![100u8; 50 * 50];
         let img = Gray::new(50, 50, &data).unwrap();
-        let t = PointTemplate::new(img, (25.0, 25.0), &LkParams::default());
-        assert_eq!(track(&t, img, None).status, Err(LkFailure::Textureless));
+        let params = LkParams::default();
+        let mut p = pyramid(&params);
+        let mut f = p.frame(img.into());
+        let t = PointTemplate::new(&mut f, (25.0, 25.0), &params);
+        assert_eq!(track(&t, &mut f, None).status, Err(LkFailure::Textureless));
     }
 }

@@ -27,11 +27,11 @@ use serde::{Deserialize, Serialize};
 
 use super::homography::{fit, FitOptions};
 use super::pose::{PoseFit, PoseMotion, PosePrior};
+use super::pyramid::{FramePyramid, Pyramid, Source};
 use super::readout::Readout;
 use super::tracker::{LandmarkState, LandmarkTracker, Observation, Recapture, TrackerParams};
 use super::undistort::{undistort_jacobian, undistort_pixel, DEFAULT_ITERATIONS};
 use super::DeckError;
-use crate::image::Gray;
 
 /// Thresholds of the mapping stage. The `[mapping]` section of the node's
 /// config sets `max_landmarks`; the rest keep their defaults.
@@ -276,6 +276,8 @@ pub struct DeckMapper {
     fps: f64,
     /// The turn rate between the last two fits.
     last_rate: Option<Vector3<f64>>,
+    /// The frame's pyramid buffers, reused.
+    pyramid: Pyramid,
 }
 
 /// The turn rate is taken from two fits at most this many frames apart.
@@ -290,15 +292,17 @@ const RATE_LAG_FACTOR: f64 = 2.0;
 impl DeckMapper {
     /// Starts from the first frame of the stream the camera config's
     /// landmark pixels refer to.
-    pub fn new(
+    pub fn new<'a>(
         camera: &CameraConfig,
-        first: Gray<'_>,
+        first: impl Into<Source<'a>>,
         params: MapperParams,
     ) -> Result<Self, DeckError> {
-        if (first.width, first.height) != (camera.width as usize, camera.height as usize) {
+        let first = first.into();
+        let size = (first.width(), first.height());
+        if size != (camera.width as usize, camera.height as usize) {
             return Err(DeckError::Image(format!(
                 "frame is {}x{} but camera {} is configured for {}x{}",
-                first.width, first.height, camera.camera, camera.width, camera.height
+                size.0, size.1, camera.camera, camera.width, camera.height
             )));
         }
         // Observation indices refer to this subset (in config order).
@@ -306,7 +310,9 @@ impl DeckMapper {
             .into_iter()
             .map(|i| camera.landmarks[i].clone())
             .collect();
-        let tracker = LandmarkTracker::new(first, &landmarks, params.tracker);
+        let lk = params.tracker.lk;
+        let mut pyramid = Pyramid::new(lk.max_level, lk.pad());
+        let tracker = LandmarkTracker::new(&mut pyramid.frame(first), &landmarks, params.tracker);
         // The camera config's validation guarantees a positive frame rate.
         let motion = PoseMotion {
             rotation: params.sway_rate_deg_s.to_radians() / camera.fps,
@@ -324,6 +330,7 @@ impl DeckMapper {
             readout: Readout::new(camera),
             fps: camera.fps,
             last_rate: None,
+            pyramid,
         })
     }
 
@@ -449,10 +456,12 @@ impl DeckMapper {
 
     /// Recapture steps for the landmarks untrusted for long, in view of a
     /// good fit.
-    fn recapture(&mut self, frame: Gray<'_>, f: &PoseFit, obs: &[Observation]) {
+    fn recapture(&mut self, frame: &mut FramePyramid<'_>, f: &PoseFit, obs: &[Observation]) {
         let margin = 16.0;
-        let (w, h) = (frame.width as f32, frame.height as f32);
-        let mut image = None;
+        let (w, h) = (
+            frame.source().width() as f32,
+            frame.source().height() as f32,
+        );
         for o in obs {
             let i = o.index;
             if o.state == LandmarkState::Tracked
@@ -478,7 +487,6 @@ impl DeckMapper {
             let r = self.tracker.recapture(
                 i,
                 frame,
-                &mut image,
                 at,
                 self.params.recapture_max_gap_px,
                 self.params.recapture_confirm,
@@ -515,30 +523,36 @@ impl DeckMapper {
         (rate.unwrap_or_else(Vector3::zeros), sigma)
     }
 
-    /// Maps one frame.
-    pub fn process(&mut self, frame: Gray<'_>) -> DeckMapping {
+    /// Maps one frame (the same size as the first).
+    pub fn process<'a>(&mut self, frame: impl Into<Source<'a>>) -> DeckMapping {
+        let mut pyramid = std::mem::replace(&mut self.pyramid, Pyramid::new(0, 0));
+        let mapping = self.process_in(&mut pyramid.frame(frame.into()));
+        self.pyramid = pyramid;
+        mapping
+    }
+
+    fn process_in(&mut self, frame: &mut FramePyramid<'_>) -> DeckMapping {
         let n = self.tracker.len();
         let previous = self.last_fit.as_ref().map(|(f, _)| f.clone());
-        let mut obs: Vec<Observation> = (0..n)
-            .map(|i| {
-                if self.trusted[i] {
-                    let pred = previous.as_ref().and_then(|f| self.predict(f, i));
-                    self.tracker
-                        .observe(i, frame, None, pred.filter(|_| self.frame > 0))
-                } else {
-                    Observation {
-                        index: i,
-                        id: self.tracker.id(i).to_string(),
-                        world: self.tracker.world(i),
-                        pixel: None,
-                        state: LandmarkState::OutOfView,
-                        fb_error: f32::INFINITY,
-                        error: f32::INFINITY,
-                        original: false,
-                    }
+        let mut obs = Vec::with_capacity(n);
+        for i in 0..n {
+            obs.push(if self.trusted[i] {
+                let pred = previous.as_ref().and_then(|f| self.predict(f, i));
+                self.tracker
+                    .observe(i, frame, None, pred.filter(|_| self.frame > 0))
+            } else {
+                Observation {
+                    index: i,
+                    id: self.tracker.id(i).to_string(),
+                    world: self.tracker.world(i),
+                    pixel: None,
+                    state: LandmarkState::OutOfView,
+                    fb_error: f32::INFINITY,
+                    error: f32::INFINITY,
+                    original: false,
                 }
-            })
-            .collect();
+            });
+        }
         let mut fitted = self.fit_trusted(&mut obs);
         // Re-acquire the others where this frame's fit (or the last) predicts them.
         let reference = fitted.as_ref().map(|(f, _)| f.clone()).or(previous);

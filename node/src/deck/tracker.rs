@@ -26,12 +26,14 @@
 //! it has stayed put on the deck for a number of frames (a vehicle or its
 //! shadow moves on and resets the candidate). See [`LandmarkTracker::recapture`].
 
-use std::sync::Arc;
-
 use deckwatch_proto::Landmark;
 
 use super::lk::{track, LkParams, PointTemplate};
-use crate::image::Gray;
+use super::pyramid::{FramePyramid, Patch};
+
+/// How far (level pixels, at every level) the backward check may move from
+/// the template's pixel and still read the frame it was cut from.
+const BACK_MARGIN: i64 = 8;
 
 /// Thresholds of the tracker.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -84,13 +86,24 @@ pub struct Observation {
     pub original: bool,
 }
 
-/// A landmark's appearance: its template, the frame it was cut from and
-/// where (the backward check tracks into that frame).
+/// A landmark's appearance: its template, the pixels around it of the
+/// frame it was cut from and where (the backward check tracks into that
+/// frame).
 #[derive(Debug, Clone)]
 struct Appearance {
     template: PointTemplate,
-    image: Arc<Vec<u8>>,
+    reference: Patch,
     at: (f32, f32),
+}
+
+impl Appearance {
+    fn cut(frame: &mut FramePyramid<'_>, at: (f32, f32), params: &LkParams) -> Self {
+        Self {
+            template: PointTemplate::new(frame, at, params),
+            reference: Patch::cut(frame, at, (params.win / 2) as i64 + 2 + BACK_MARGIN),
+            at,
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -113,8 +126,8 @@ struct Track {
 pub struct LandmarkTracker {
     params: TrackerParams,
     tracks: Vec<Track>,
-    width: usize,
-    height: usize,
+    /// The backward check's template, cut anew for every track.
+    back: PointTemplate,
 }
 
 /// How a recapture attempt went.
@@ -133,8 +146,11 @@ pub enum Recapture {
 impl LandmarkTracker {
     /// Takes each landmark's appearance from the first frame at its
     /// configured pixel.
-    pub fn new(first: Gray<'_>, landmarks: &[Landmark], params: TrackerParams) -> Self {
-        let image = Arc::new(first.data.to_vec());
+    pub fn new(
+        first: &mut FramePyramid<'_>,
+        landmarks: &[Landmark],
+        params: TrackerParams,
+    ) -> Self {
         let tracks = landmarks
             .iter()
             .map(|l| {
@@ -142,11 +158,7 @@ impl LandmarkTracker {
                 Track {
                     id: l.id.clone(),
                     world: [l.world[0], l.world[1]],
-                    appearance: Appearance {
-                        template: PointTemplate::new(first, p, &params.lk),
-                        image: Arc::clone(&image),
-                        at: p,
-                    },
+                    appearance: Appearance::cut(first, p, &params.lk),
                     last: Some(p),
                     untrusted_frames: 0,
                     candidate: None,
@@ -158,8 +170,7 @@ impl LandmarkTracker {
         Self {
             params,
             tracks,
-            width: first.width,
-            height: first.height,
+            back: PointTemplate::new(first, (0.0, 0.0), &params.lk),
         }
     }
 
@@ -202,39 +213,18 @@ impl LandmarkTracker {
     /// template too (a recapture made under a passing shadow goes stale
     /// when the shadow does).
     pub fn observe(
-        &self,
+        &mut self,
         i: usize,
-        frame: Gray<'_>,
+        frame: &mut FramePyramid<'_>,
         guess: Option<(f32, f32)>,
         prediction: Option<(f32, f32)>,
     ) -> Observation {
-        let t = &self.tracks[i];
-        let obs = self.observe_with(i, &t.appearance, frame, guess, prediction);
-        match &t.original {
-            Some(original) if obs.state != LandmarkState::Tracked => {
-                let mut o = self.observe_with(i, original, frame, guess, prediction);
-                if o.state == LandmarkState::Tracked {
-                    o.original = true;
-                    o
-                } else {
-                    obs
-                }
-            }
-            _ => obs,
-        }
-    }
-
-    fn observe_with(
-        &self,
-        i: usize,
-        a: &Appearance,
-        frame: Gray<'_>,
-        guess: Option<(f32, f32)>,
-        prediction: Option<(f32, f32)>,
-    ) -> Observation {
-        let t = &self.tracks[i];
-        let guess = guess.or(t.last).unwrap_or(a.at);
-        let fwd = track(&a.template, frame, Some(guess));
+        let Self {
+            params,
+            tracks,
+            back,
+        } = self;
+        let t = &mut tracks[i];
         let mut obs = Observation {
             index: i,
             id: t.id.clone(),
@@ -242,36 +232,28 @@ impl LandmarkTracker {
             pixel: None,
             state: LandmarkState::OutOfView,
             fb_error: f32::INFINITY,
-            error: fwd.error,
+            error: f32::INFINITY,
             original: false,
         };
-        if fwd.status.is_err() {
-            return obs;
-        }
-        obs.pixel = Some(fwd.point);
-        obs.state = LandmarkState::Occluded;
-        if fwd.error > self.params.max_error {
-            return obs;
-        }
-        if let Some(p) = prediction {
-            if ((fwd.point.0 - p.0).powi(2) + (fwd.point.1 - p.1).powi(2)).sqrt()
-                > self.params.max_prediction_gap
-            {
-                return obs;
+        let guess = guess.or(t.last);
+        check(
+            params,
+            back,
+            &mut t.appearance,
+            frame,
+            guess,
+            prediction,
+            &mut obs,
+        );
+        if let Some(original) = &mut t.original {
+            if obs.state != LandmarkState::Tracked {
+                let mut o = obs.clone();
+                check(params, back, original, frame, guess, prediction, &mut o);
+                if o.state == LandmarkState::Tracked {
+                    o.original = true;
+                    obs = o;
+                }
             }
-        }
-        // Backward: from the new position into the template's frame.
-        let Some(reference) = Gray::new(self.width, self.height, &a.image) else {
-            return obs;
-        };
-        let back_t = PointTemplate::new(frame, fwd.point, &self.params.lk);
-        let back = track(&back_t, reference, Some(a.at));
-        if back.status.is_err() {
-            return obs;
-        }
-        obs.fb_error = ((back.point.0 - a.at.0).powi(2) + (back.point.1 - a.at.1).powi(2)).sqrt();
-        if obs.fb_error <= self.params.max_fb_error {
-            obs.state = LandmarkState::Tracked;
         }
         obs
     }
@@ -298,13 +280,10 @@ impl LandmarkTracker {
     /// frame it must track to within `max_gap` pixels of the prediction
     /// with a window mismatch within `max_error` (static on the deck);
     /// after `confirm` such frames it replaces the landmark's template.
-    /// `image` is this frame's copy, shared by every candidate cut from it
-    /// (made on first use).
     pub fn recapture(
         &mut self,
         i: usize,
-        frame: Gray<'_>,
-        image: &mut Option<Arc<Vec<u8>>>,
+        frame: &mut FramePyramid<'_>,
         at: (f32, f32),
         max_gap: f32,
         confirm: u32,
@@ -328,22 +307,55 @@ impl LandmarkTracker {
                 return Recapture::Adopted;
             }
         }
-        let template = PointTemplate::new(frame, at, &params.lk);
-        if !template.is_usable() {
+        let cand = Appearance::cut(frame, at, &params.lk);
+        if !cand.template.is_usable() {
             t.candidate = None;
             return Recapture::Unusable;
         }
-        let image = image
-            .get_or_insert_with(|| Arc::new(frame.data.to_vec()))
-            .clone();
-        t.candidate = Some((
-            Appearance {
-                template,
-                image,
-                at,
-            },
-            0,
-        ));
+        t.candidate = Some((cand, 0));
         Recapture::Started
+    }
+}
+
+/// Tracks appearance `a` into `frame` from `guess` (default: its own
+/// pixel) and runs the checks, filling in `obs`.
+fn check(
+    params: &TrackerParams,
+    back: &mut PointTemplate,
+    a: &mut Appearance,
+    frame: &mut FramePyramid<'_>,
+    guess: Option<(f32, f32)>,
+    prediction: Option<(f32, f32)>,
+    obs: &mut Observation,
+) {
+    let fwd = track(&a.template, frame, Some(guess.unwrap_or(a.at)));
+    obs.pixel = None;
+    obs.state = LandmarkState::OutOfView;
+    obs.fb_error = f32::INFINITY;
+    obs.error = fwd.error;
+    if fwd.status.is_err() {
+        return;
+    }
+    obs.pixel = Some(fwd.point);
+    obs.state = LandmarkState::Occluded;
+    if fwd.error > params.max_error {
+        return;
+    }
+    if let Some(p) = prediction {
+        if ((fwd.point.0 - p.0).powi(2) + (fwd.point.1 - p.1).powi(2)).sqrt()
+            > params.max_prediction_gap
+        {
+            return;
+        }
+    }
+    // Backward: from the new position into the template's frame.
+    back.recut(frame, fwd.point);
+    let r = track(back, &mut a.reference, Some(a.at));
+    if r.status.is_err() {
+        return;
+    }
+    obs.fb_error = ((r.point.0 - a.at.0).powi(2) + (r.point.1 - a.at.1).powi(2)).sqrt();
+    if obs.fb_error <= params.max_fb_error {
+        obs.state = LandmarkState::Tracked;
     }
 }
