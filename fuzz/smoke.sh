@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # fuzz-smoke (`make fuzz-smoke`, in CI): builds the fuzz targets and runs
 # each for FUZZ_SMOKE_SECONDS (default 30) on its committed corpus,
-# failing on any crash, timeout or out-of-memory. Installs cargo-fuzz
-# (pinned) when missing. New inputs go to a scratch directory, never into
-# fuzz/corpus; a crashing input stays in fuzz/artifacts/<target>/.
+# failing on any crash, timeout or out-of-memory; `fuzz/smoke.sh build`
+# only builds them. Installs cargo-fuzz (pinned) when missing. New inputs
+# go to a scratch directory, never into fuzz/corpus; a crashing input
+# stays in fuzz/artifacts/<target>/.
 #
 # Without AddressSanitizer (`--sanitizer none`): the workspace forbids
 # unsafe code and the C of OpenH264 is not instrumented either way, so the
@@ -29,6 +30,10 @@ export RUSTC_BOOTSTRAP=1
 echo "fuzz-smoke: building the fuzz targets (fuzz/target)"
 cargo fuzz build --sanitizer none
 built=$(date +%s)
+if [ "${1:-}" = build ]; then
+    echo "fuzz-smoke: built in $((built - start)) s"
+    exit 0
+fi
 
 scratch=$(mktemp -d)
 trap 'rm -rf "$scratch"' EXIT
