@@ -11,6 +11,10 @@ Steps (each can be run alone; `all` runs them in order):
   export    ONNX -> models/vehicle-det.onnx, models/tire-seg.onnx
   check     the ONNX models in onnxruntime on Table 5.1 test renders
             (t07 cameras 4 and 6, t09 all cameras): recall of visible tires
+  quantize  static int8 (QDQ) copies of the ONNX models, calibrated on the
+            training split -> models/*-int8.onnx; then `val --int8` and
+            `check --int8` measure them beside the fp32 files, and
+            `speed` times both in onnxruntime (not part of `all`)
 
 Everything writes under WORK (default: $DECKWATCH_TRAIN or ~/deckwatch-train),
 outside the repository; only the ONNX files and models/metrics.json are meant
@@ -314,16 +318,19 @@ def step_val(args) -> None:
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
     for which in args.models:
         spec = model_spec(which)
-        weights = final_weights(spec)
-        r = YOLO(str(weights)).val(
-            data=str(work_dir() / "data" / spec["data"] / "data.yaml"), imgsz=spec["imgsz"], batch=spec["batch"],
+        weights = onnx_path(spec, args) if args.onnx or args.int8 else final_weights(spec)
+        task = "segment" if spec["cfg"].endswith("-seg.yaml") else "detect"
+        r = YOLO(str(weights), task=task).val(
+            data=str(work_dir() / "data" / spec["data"] / "data.yaml"), imgsz=spec["imgsz"],
             device=args.device, workers=0, split="val", plots=False, verbose=False,
+            batch=1 if weights.suffix == ".onnx" else spec["batch"],
             project=str(work_dir() / "runs"), name=run_dir(spec).name + "-val", exist_ok=True,
         )
         m = {"box": {"P": r.box.mp, "R": r.box.mr, "mAP50": r.box.map50, "mAP50-95": r.box.map}}
         if hasattr(r, "seg"):
             m["mask"] = {"P": r.seg.mp, "R": r.seg.mr, "mAP50": r.seg.map50, "mAP50-95": r.seg.map}
-        metrics.setdefault(spec["name"], {})["val"] = m
+        key = "val-int8" if args.int8 else ("val-onnx" if args.onnx else "val")
+        metrics.setdefault(spec["name"], {})[key] = m
         log(f"{spec['name']}: {json.dumps(m)}")
     digest = work_dir() / "dataset.sha256"
     if digest.exists():
@@ -437,8 +444,8 @@ def step_check(args) -> None:
         if not (out / "truth.csv").exists():
             subprocess.run([str(sim), "render", "--scenario", scen, "--cameras", ",".join(map(str, cams)),
                             "--out", str(out)], check=True)
-    veh = ort_session(MODELS / "vehicle-det.onnx")
-    tire = ort_session(MODELS / "tire-seg.onnx")
+    veh = ort_session(onnx_path(VEHICLE, args))
+    tire = ort_session(onnx_path(TIRE, args))
     vsize, tsize = VEHICLE["imgsz"], TIRE["imgsz"]
     results = {}
     for scen, cams in jobs:
@@ -481,7 +488,7 @@ def step_check(args) -> None:
             log(f"{scen} cam{cam:02d}: {found}/{seen} visible tires detected")
     metrics_path = MODELS / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
-    metrics["check"] = results
+    metrics["check-int8" if args.int8 else "check"] = results
     metrics_path.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
 
 
@@ -515,9 +522,101 @@ def vehicle_boxes(session, rgb, size, seg=False, conf=0.5, iou=0.7):
     return res
 
 
+# ------------------------------------------------------------ int8 models
+
+# Training images the int8 activation ranges are calibrated on (spread over
+# the split).
+QUANT_IMAGES = 200
+
+
+def onnx_path(spec: dict, args) -> Path:
+    """The committed ONNX file of a model, or its int8 copy with --int8."""
+    return MODELS / (spec["name"] + ("-int8" if getattr(args, "int8", False) else "") + ".onnx")
+
+
+def step_quantize(args) -> None:
+    import cv2
+    import onnx
+    from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
+                                          quantize_static)
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    for which in args.models:
+        spec = model_spec(which)
+        src = MODELS / f"{spec['name']}.onnx"
+        dst = onnx_path(spec, argparse.Namespace(int8=True))
+        images = sorted((work_dir() / "data" / spec["data"] / "images" / "train").glob("*.png"))
+        if not images:
+            sys.exit(f"no training images under {work_dir() / 'data'}: run the dataset step first")
+        pick = images[:: max(1, len(images) // QUANT_IMAGES)][:QUANT_IMAGES]
+
+        class Reader(CalibrationDataReader):
+            def __init__(self):
+                self.files = iter(pick)
+
+            def get_next(self):
+                f = next(self.files, None)
+                if f is None:
+                    return None
+                return {"images": letterbox(cv2.imread(str(f))[:, :, ::-1], spec["imgsz"])[0]}
+
+        pre = work_dir() / f"{spec['name']}-preprocessed.onnx"
+        quant_pre_process(str(src), str(pre))
+        model = onnx.load(str(pre))
+        # The head's decoding (box distribution, sigmoid scores, the concat of
+        # boxes in pixels with scores in 0-1, the mask prototypes' output)
+        # stays in float: one int8 scale cannot hold both ranges. Its
+        # convolutions are quantized like the rest.
+        head = max(int(n.name.split("/")[1].split(".")[1]) for n in model.graph.node
+                   if n.name.startswith("/model.") and n.name.split("/")[1].split(".")[1].isdigit())
+        exclude = [n.name for n in model.graph.node
+                   if n.name.startswith(f"/model.{head}/") and n.op_type != "Conv"]
+        quantize_static(str(pre), str(dst), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                        calibrate_method=CalibrationMethod.MinMax, nodes_to_exclude=exclude)
+        # Keep the export's metadata (names, task, imgsz, stride): the node checks it.
+        q, orig = onnx.load(str(dst)), onnx.load(str(src))
+        del q.metadata_props[:]
+        q.metadata_props.extend(orig.metadata_props)
+        onnx.save(q, str(dst))
+        log(f"{dst}: {dst.stat().st_size / 1e6:.1f} MB, calibrated on {len(pick)} training images, "
+            f"{len(exclude)} head nodes left in float")
+
+
+def step_speed(args) -> None:
+    """Median milliseconds per run of each model, fp32 and int8, one thread."""
+    import numpy as np
+
+    metrics_path = MODELS / "metrics.json"
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
+    rng = np.random.default_rng(0)
+    for which in args.models:
+        spec = model_spec(which)
+        x = rng.random((1, 3, spec["imgsz"], spec["imgsz"]), dtype=np.float32)
+        sessions = {k: ort_session(onnx_path(spec, argparse.Namespace(int8=k == "int8"))) for k in ("fp32", "int8")}
+        times = {k: [] for k in sessions}
+        for _ in range(5):
+            for k in sessions:
+                sessions[k].run(None, {"images": x})
+        for _ in range(args.runs):
+            for k, sess in sessions.items():  # interleaved
+                t = time.perf_counter()
+                sess.run(None, {"images": x})
+                times[k].append(1e3 * (time.perf_counter() - t))
+        res = {k: float(np.median(v)) for k, v in times.items()}
+        metrics.setdefault(spec["name"], {})["ms_per_run"] = res
+        log(f"{spec['name']}: fp32 {res['fp32']:.2f} ms, int8 {res['int8']:.2f} ms (median of {args.runs}, "
+            f"one thread, interleaved)")
+    metrics_path.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("step", choices=["dataset", "recover", "train", "val", "export", "check", "all"])
+    p.add_argument("step", choices=["dataset", "recover", "train", "val", "export", "check", "quantize", "speed",
+                                    "all"])
+    p.add_argument("--onnx", action="store_true", help="val: the committed ONNX files instead of the weights")
+    p.add_argument("--int8", action="store_true", help="val, check: the int8 ONNX files")
+    p.add_argument("--runs", type=int, default=200, help="speed: timed runs of each model")
     p.add_argument("--models", nargs="+", default=["vehicle", "tire"], choices=["vehicle", "tire"])
     p.add_argument("--scenes", type=int, default=SCENES)
     p.add_argument("--restart", action="store_true", help="train from scratch even if a run exists")
