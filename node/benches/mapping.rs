@@ -2,7 +2,7 @@
 //! a 1280×720 frame of `t07` camera 4 with sway, in the state the frames
 //! before it left (templates from frame 0): all of the camera's landmark
 //! corners tracked and the deck mapping fitted, from the RGB frame as
-//! captured; then the motion test; then both, as `DeckStage` runs them.
+//! captured; and the motion test, which runs while no vehicle is tracked.
 //! Frame 36 has the truck in view, frame 150 an empty deck.
 //!
 //! `cargo bench -p deckwatch-node --bench mapping`
@@ -12,7 +12,6 @@ use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use deckwatch_node::deck::mapping::{DeckMapper, MapperParams};
 use deckwatch_node::image::Rgb;
 use deckwatch_node::motion::{MotionGate, MotionParams};
-use deckwatch_node::pipeline::DeckStage;
 use deckwatch_sim::record::render_frame;
 use deckwatch_sim::render::{Look, Renderer};
 use deckwatch_sim::scenario::Scenario;
@@ -32,11 +31,6 @@ fn bench(c: &mut Criterion) {
     let f0 = render(0);
     let first = Rgb::new(1280, 720, &f0).expect("frame 0");
     let mut mapper = DeckMapper::new(&cfg, first, MapperParams::default()).expect("mapper");
-    let mut stage = DeckStage::new(
-        cfg.clone(),
-        MapperParams::default(),
-        MotionParams::default(),
-    );
     let mut gate = MotionGate::new(MotionParams::default());
     let mut g = c.benchmark_group("stage 1 (t07 cam04, 1280x720)");
     g.sample_size(50);
@@ -48,7 +42,6 @@ fn bench(c: &mut Criterion) {
             let img = Rgb::new(1280, 720, &rgb).expect("frame");
             let mapping = mapper.process(img);
             gate.update(img.into(), &mapping);
-            stage.process(&img, j).expect("stage 1");
         }
         done = k;
         let rgb = render(k);
@@ -68,13 +61,6 @@ fn bench(c: &mut Criterion) {
             b.iter_batched(
                 || gate.clone(),
                 |mut gate| gate.update(img.into(), &mapping).moving,
-                BatchSize::SmallInput,
-            )
-        });
-        g.bench_function(format!("frame {k}: stage 1 (both)"), |b| {
-            b.iter_batched(
-                || stage.clone(),
-                |mut s| s.process(&img, k).map(|m| m.moving),
                 BatchSize::SmallInput,
             )
         });

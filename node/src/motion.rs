@@ -104,6 +104,12 @@ impl MotionGate {
         }
     }
 
+    /// Forgets the previous frame's samples: the next frame is compared
+    /// with none ("moving").
+    pub fn forget(&mut self) {
+        self.prev.clear();
+    }
+
     /// Compares this frame with the previous one.
     pub fn update(&mut self, img: Source<'_>, mapping: &DeckMapping) -> Motion {
         let moving = Motion {

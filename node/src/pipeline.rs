@@ -8,11 +8,11 @@
 //! Per frame:
 //!
 //! 1. **deck** ([`DeckStage`]) — landmarks tracked, the pixel→deck mapping
-//!    fitted ([`crate::deck::mapping`]), the motion test
-//!    ([`crate::motion`]);
+//!    fitted ([`crate::deck::mapping`]);
 //! 2. **vehicles** — the vehicle model on the whole frame
 //!    ([`YoloModel::run`]), appearance and Deep SORT ([`crate::track`]);
-//!    skipped while nothing moves on the deck and no vehicle is tracked;
+//!    while no vehicle is tracked, skipped unless the motion test
+//!    ([`crate::motion`]) finds the deck changed;
 //! 3. **tires** — for each confirmed vehicle seen in this frame, its tires
 //!    on the deck ([`TireStage`]).
 
@@ -54,35 +54,29 @@ pub enum PipelineError {
     Frame { frame: u64, message: String },
 }
 
-/// Stage 1 and the motion test: what must see every frame (landmark
-/// tracking follows motion from frame to frame), cheap enough to run
-/// beside capture.
+/// Stage 1: what must see every frame (landmark tracking follows motion
+/// from frame to frame), cheap enough to run beside capture.
 #[derive(Debug, Clone)]
 pub struct DeckStage {
     camera: CameraConfig,
     params: MapperParams,
     mapper: Option<DeckMapper>,
-    motion: Option<MotionGate>,
 }
 
 /// One frame's stage-1 result, handed to [`Perception`].
 #[derive(Debug, Clone)]
 pub struct Mapped {
     pub mapping: DeckMapping,
-    /// Whether the deck changed since the previous frame (always `true`
-    /// without a motion gate).
-    pub moving: bool,
-    /// Milliseconds spent (mapping, motion test).
+    /// Milliseconds spent mapping.
     pub mapping_ms: f64,
 }
 
 impl DeckStage {
-    pub fn new(camera: CameraConfig, params: MapperParams, motion: MotionParams) -> Self {
+    pub fn new(camera: CameraConfig, params: MapperParams) -> Self {
         Self {
             camera,
             params,
             mapper: None,
-            motion: motion.enabled.then(|| MotionGate::new(motion)),
         }
     }
 
@@ -105,13 +99,8 @@ impl DeckStage {
             )));
         }
         let mapping = mapper.process(img);
-        let moving = match &mut self.motion {
-            Some(gate) => gate.update(img.into(), &mapping).moving,
-            None => true,
-        };
         Ok(Mapped {
             mapping,
-            moving,
             mapping_ms: ms(t0),
         })
     }
@@ -122,6 +111,9 @@ impl DeckStage {
 pub struct Perception {
     camera: CameraConfig,
     motion: MotionParams,
+    /// The motion test, run only while no vehicle is tracked (its verdict
+    /// matters only then).
+    gate: Option<MotionGate>,
     vehicle_decode: DecodeParams,
     vehicles: YoloModel,
     embedder: Box<dyn Embedder + Send>,
@@ -150,10 +142,14 @@ impl Pipeline {
         params: PipelineParams,
     ) -> Self {
         Self {
-            deck: DeckStage::new(camera.clone(), params.mapper, params.motion),
+            deck: DeckStage::new(camera.clone(), params.mapper),
             perception: Perception {
                 camera,
                 motion: params.motion,
+                gate: params
+                    .motion
+                    .enabled
+                    .then(|| MotionGate::new(params.motion)),
                 vehicle_decode: params.vehicles,
                 vehicles,
                 embedder: Box::new(ColourHistogram::default()),
@@ -202,7 +198,7 @@ impl Perception {
         msg.gps_ns = stamp.gps_ns;
         msg.sync = stamp.sync;
         msg.gps_sigma_ns = stamp.sigma_ns;
-        if self.skips_models(mapped.moving) {
+        if self.skips_models(&img, &mapping, &mut t) {
             msg.static_deck = true;
             msg.timings_ms = t;
             return Ok(msg);
@@ -231,16 +227,23 @@ impl Perception {
 
     /// Whether this frame skips the models: with the motion gate, while
     /// nothing moves on the deck and no vehicle is tracked, but at least
-    /// every `check_every` frames.
-    fn skips_models(&mut self, moving: bool) -> bool {
-        if self.motion.enabled {
-            self.since_models += 1;
-            if !moving
-                && self.tracker.tracks().is_empty()
-                && self.since_models < self.motion.check_every
-            {
+    /// every `check_every` frames. The motion test's time counts as
+    /// mapping (stage 1).
+    fn skips_models(&mut self, img: &Rgb<'_>, mapping: &DeckMapping, t: &mut StageTimings) -> bool {
+        let Some(gate) = self.gate.as_mut() else {
+            return false;
+        };
+        self.since_models += 1;
+        if self.tracker.tracks().is_empty() {
+            let t0 = Instant::now();
+            let moving = gate.update(img.into(), mapping).moving;
+            t.mapping += ms(t0);
+            if !moving && self.since_models < self.motion.check_every {
                 return true;
             }
+        } else {
+            // The next test compares with the frame it is made on.
+            gate.forget();
         }
         self.since_models = 0;
         false
