@@ -3,18 +3,21 @@
 //!
 //! [`run`] is what `deckwatch-node run` and `replay` call: it loads the
 //! models, opens the capture and Zenoh, tells systemd it is ready, and then
-//! runs two threads — capture (frames decoded or grabbed, stamped with GPS
-//! time, mapped by the pipeline's [`DeckStage`], into the [`FrameQueue`])
-//! and processing (frames out of the queue through the pipeline's
-//! [`Perception`] into the [`Outbox`]) — until the stream ends or `shutdown`
-//! resolves. On shutdown capture stops, the queue is drained, the last
-//! messages are sent and the Zenoh session is closed, all within
-//! [`STOP_TIMEOUT`] (the daemon then exits without a thread that has not
-//! ended, with an error naming it); the processing loop pings the systemd
-//! watchdog. Either thread ending closes the queue: when processing ends
-//! (a failure, such as no subscriber within `wait_for_subscriber_s`),
-//! capture stops within [`CAPTURE_STOP`] and `run` returns processing's
-//! error; when capture ends, processing drains the queue. Frames the source
+//! runs three threads — capture (frames decoded or grabbed, stamped with
+//! GPS time, mapped by the pipeline's [`DeckStage`], into the
+//! [`FrameQueue`]), detection (the pipeline's [`Detection`]: the vehicle
+//! model and Deep SORT, into a one-frame queue) and processing (the
+//! pipeline's [`TireWork`]: the tires, then the [`Outbox`]), so that the
+//! two models run side by side on consecutive frames — until the stream
+//! ends or `shutdown` resolves. On shutdown capture stops, the queues are
+//! drained, the last messages are sent and the Zenoh session is closed,
+//! all within [`STOP_TIMEOUT`] (the daemon then exits without a thread
+//! that has not ended, with an error naming it); the processing loop pings
+//! the systemd watchdog. A thread ending closes the queues it reads and
+//! writes: when processing ends (a failure, such as no subscriber within
+//! `wait_for_subscriber_s`), detection and capture stop within
+//! [`CAPTURE_STOP`] and `run` returns processing's error; when capture
+//! ends, detection and processing drain the queues. Frames the source
 //! skipped or lacked are counted in the [`RunReport`]. `record` (the
 //! [`crate::record`] module) writes a stream from the live camera.
 
@@ -40,7 +43,7 @@ use crate::config::{CaptureSection, NodeConfig};
 use crate::detect::onnx::{Runtime, YoloModel};
 use crate::detect::yolo::Task;
 use crate::frame::Frame;
-use crate::pipeline::{DeckStage, Mapped, Perception, Pipeline};
+use crate::pipeline::{DeckStage, Detected, Detection, Mapped, Pipeline, TireWork};
 use crate::publish::{Acks, Hold, Outbox};
 use crate::spool::Spool;
 use deckwatch_proto::transport::zenoh_config;
@@ -275,8 +278,11 @@ pub async fn run(
         .context("loading the models")??;
     let params = cfg.pipeline_params(&vehicles.layout().classes)?;
     // Phase 1 runs in the capture thread (it must see every frame, also
-    // those a live queue drops), phases 2–4 in the processing thread.
+    // those a live queue drops), phase 2 (vehicles) in the detection
+    // thread, phases 3–4 (tires, publishing) in the processing thread: with
+    // a truck in view the two models run side by side on different frames.
     let (deck, perception) = Pipeline::new(camera.clone(), vehicles, tires, params).into_stages();
+    let (detection, tire_work) = perception.into_parts();
     tracing::info!(
         vehicle = %cfg.models.vehicle.display(),
         tire = %cfg.models.tire.display(),
@@ -330,6 +336,9 @@ pub async fn run(
             Policy::Block
         },
     ));
+    // Between detection and tires: one frame, waited for (a live queue's
+    // drops happen before detection, where they are counted).
+    let detected = Arc::new(FrameQueue::new(1, Policy::Block));
     let counters = Arc::new(Counters::default());
     let pace = match source {
         Source::Replay { pace, .. } => pace,
@@ -343,8 +352,19 @@ pub async fn run(
             .name("capture".into())
             .spawn(move || capture_loop(capture, deck, &q, &c, clock.as_ref().as_ref(), pace))?
     };
+    let detection_thread = {
+        let (q, d) = (queue.clone(), detected.clone());
+        std::thread::Builder::new()
+            .name("detect".into())
+            .spawn(move || detection_loop(detection, &q, &d))?
+    };
     let processing_thread = {
-        let (q, c, clock) = (queue.clone(), counters.clone(), clock.clone());
+        let (q, d, c, clock) = (
+            queue.clone(),
+            detected.clone(),
+            counters.clone(),
+            clock.clone(),
+        );
         let cfg = cfg.clone();
         std::thread::Builder::new()
             .name("process".into())
@@ -353,7 +373,8 @@ pub async fn run(
                 let stop = c.clone();
                 outbox.stop_when(move || stop.stop.load(Ordering::Relaxed));
                 process_loop(
-                    perception,
+                    tire_work,
+                    &d,
                     &q,
                     &c,
                     outbox,
@@ -367,13 +388,15 @@ pub async fn run(
 
     tokio::pin!(shutdown);
     let mut capture_thread = Some(capture_thread);
+    let mut detection_thread = Some(detection_thread);
     let mut processing_thread = Some(processing_thread);
     let mut capture_result: Option<Result<()>> = None;
+    let mut detection_result: Option<Result<()>> = None;
     let mut processing_result: Option<Result<RunReport>> = None;
     // By when the threads must have ended, and since what.
     let mut deadline: Option<(Instant, String)> = None;
     let mut stopping = false;
-    while capture_thread.is_some() || processing_thread.is_some() {
+    while capture_thread.is_some() || detection_thread.is_some() || processing_thread.is_some() {
         tokio::select! {
             () = &mut shutdown, if !stopping => {
                 stopping = true;
@@ -381,15 +404,25 @@ pub async fn run(
                 notify(&[NotifyState::Stopping]);
                 counters.stop.store(true, Ordering::Relaxed);
                 queue.close();
+                detected.close();
                 tighten(&mut deadline, STOP_TIMEOUT, "the stop request");
             }
             () = tokio::time::sleep(Duration::from_millis(20)) => {}
         }
         if let Some(r) = finished(&mut processing_thread, "processing") {
-            // However processing ended, capture has no one to deliver to.
+            // However processing ended, detection and capture have no one
+            // to deliver to.
+            detected.close();
             queue.close();
             processing_result = Some(r);
             tighten(&mut deadline, CAPTURE_STOP, "the end of processing");
+        }
+        if let Some(r) = finished(&mut detection_thread, "detection") {
+            // Capture has no one to deliver to; processing drains what
+            // detection delivered.
+            queue.close();
+            detected.close();
+            detection_result = Some(r);
         }
         if let Some(r) = finished(&mut capture_thread, "capture") {
             // Processing drains what is left (also after a panic).
@@ -405,6 +438,7 @@ pub async fn run(
     }
     let late: Vec<&str> = [
         capture_thread.as_ref().map(|_| "capture"),
+        detection_thread.as_ref().map(|_| "detection"),
         processing_thread.as_ref().map(|_| "processing"),
     ]
     .into_iter()
@@ -432,8 +466,8 @@ pub async fn run(
     if let Ok(Some(c)) = Arc::try_unwrap(clock) {
         c.stop();
     }
-    // The first cause wins: processing's error, capture's, then a thread
-    // that did not end; the others are logged as warnings.
+    // The first cause wins: processing's error, detection's, capture's,
+    // then a thread that did not end; the others are logged as warnings.
     let mut errors: Vec<anyhow::Error> = Vec::new();
     let report = match processing_result {
         Some(Ok(r)) => Some(r),
@@ -443,6 +477,9 @@ pub async fn run(
         }
         None => None,
     };
+    if let Some(Err(e)) = detection_result {
+        errors.push(e);
+    }
     if let Some(Err(e)) = capture_result {
         errors.push(e);
     }
@@ -469,9 +506,37 @@ pub async fn run(
     Ok(report)
 }
 
-/// A frame on its way from capture to processing, GPS-stamped, with its
+/// A frame on its way from capture to detection, GPS-stamped, with its
 /// phase-1 result.
 type Item = (Frame, Mapped);
+
+/// A frame on its way from detection to processing, with its phase-2
+/// result.
+type DetectedItem = (Frame, Mapped, Detected);
+
+/// Phase 2 (the motion test, the vehicle model, Deep SORT) on every frame
+/// of `input`, into `output`. Either queue closing ends it; it closes
+/// both when it ends, so that capture stops and processing drains.
+fn detection_loop(
+    mut detection: Detection,
+    input: &FrameQueue<Item>,
+    output: &FrameQueue<DetectedItem>,
+) -> Result<()> {
+    let result = (|| {
+        while let Some((f, mapped)) = input.pop() {
+            let d = detection
+                .detect(&f, &mapped.mapping)
+                .with_context(|| format!("frame {}", f.frame))?;
+            if !output.push((f, mapped, d)) {
+                break;
+            }
+        }
+        Ok(())
+    })();
+    input.close();
+    output.close();
+    result
+}
 
 /// Stamps `f` with GPS time unless its source already did.
 pub(crate) fn stamp(f: &mut Frame, clock: Option<&Clock>) {
@@ -529,7 +594,8 @@ fn capture_loop(
 
 #[allow(clippy::too_many_arguments)]
 fn process_loop(
-    mut perception: Perception,
+    mut tire_work: TireWork,
+    input: &FrameQueue<DetectedItem>,
     queue: &FrameQueue<Item>,
     counters: &Counters,
     mut outbox: Outbox,
@@ -562,10 +628,10 @@ fn process_loop(
     // A replay holds each message back one frame, to mark the last.
     let mut held: Option<TiresMessage> = None;
     let result: Result<()> = (|| {
-        while let Some((f, mapped)) = queue.pop() {
+        while let Some((f, mapped, d)) = input.pop() {
             first_frame.get_or_insert_with(Instant::now);
-            let mut msg = perception
-                .process(&f, mapped)
+            let mut msg = tire_work
+                .process(&f, mapped, d)
                 .with_context(|| format!("frame {}", f.frame))?;
             msg.seq = Some(match live_base {
                 Some(base) => base | report.frames_out,
@@ -630,7 +696,8 @@ fn process_loop(
         outbox.sync()?;
         Ok(())
     })();
-    // Whatever happened, capture has no one to deliver to now.
+    // Whatever happened, detection and capture have no one to deliver to now.
+    input.close();
     queue.close();
     // Say what was done.
     report.frames_in = counters.frames_in.load(Ordering::Relaxed);

@@ -106,10 +106,9 @@ impl DeckStage {
     }
 }
 
-/// Stages 2 and 3 for one camera, with their state: the models, Deep SORT,
-/// the tire tracks.
-pub struct Perception {
-    camera: CameraConfig,
+/// Stage 2 for one camera, with its state: the motion test, the vehicle
+/// model, Deep SORT.
+pub struct Detection {
     motion: MotionParams,
     /// The motion test, run only while no vehicle is tracked (its verdict
     /// matters only then).
@@ -118,9 +117,40 @@ pub struct Perception {
     vehicles: YoloModel,
     embedder: Box<dyn Embedder + Send>,
     tracker: DeepSort,
-    tires: TireStage,
     /// Frames since the models last ran.
     since_models: u32,
+}
+
+/// Stage 2's result for one frame, handed to [`TireWork`].
+#[derive(Debug, Clone, Default)]
+pub struct Detected {
+    /// The frame skipped the models (nothing moves on the deck and no
+    /// vehicle is tracked).
+    pub skipped: bool,
+    /// The confirmed tracks matched in this frame.
+    pub vehicles: Vec<LiveVehicle>,
+    /// Every track Deep SORT still knows, lost ones included: the tire
+    /// tracks of the others are dropped.
+    pub known: Vec<u64>,
+    /// Stage 2's timings (the motion test counts as mapping).
+    pub timings: StageTimings,
+}
+
+/// Stage 3 for one camera, with its state: the tire model and the tire
+/// tracks, and the message.
+pub struct TireWork {
+    camera: CameraConfig,
+    /// The vehicle model's class names, by index.
+    classes: Vec<String>,
+    tires: TireStage,
+}
+
+/// Stages 2 and 3 for one camera: [`Detection`] then [`TireWork`]. The
+/// daemon runs the two in different threads ([`Perception::into_parts`]);
+/// the result is the same.
+pub struct Perception {
+    detection: Detection,
+    tires: TireWork,
 }
 
 /// The camera node's per-frame processing: [`DeckStage`] then
@@ -144,25 +174,30 @@ impl Pipeline {
         Self {
             deck: DeckStage::new(camera.clone(), params.mapper),
             perception: Perception {
-                camera,
-                motion: params.motion,
-                gate: params
-                    .motion
-                    .enabled
-                    .then(|| MotionGate::new(params.motion)),
-                vehicle_decode: params.vehicles,
-                vehicles,
-                embedder: Box::new(ColourHistogram::default()),
-                tracker: DeepSort::new(params.deepsort),
-                tires: TireStage::new(tires, params.tire_decode, params.tires),
-                since_models: 0,
+                tires: TireWork {
+                    camera,
+                    classes: vehicles.layout().classes.clone(),
+                    tires: TireStage::new(tires, params.tire_decode, params.tires),
+                },
+                detection: Detection {
+                    motion: params.motion,
+                    gate: params
+                        .motion
+                        .enabled
+                        .then(|| MotionGate::new(params.motion)),
+                    vehicle_decode: params.vehicles,
+                    vehicles,
+                    embedder: Box::new(ColourHistogram::default()),
+                    tracker: DeepSort::new(params.deepsort),
+                    since_models: 0,
+                },
             },
         }
     }
 
     /// Replaces the appearance descriptor (e.g. a re-identification model).
     pub fn with_embedder(mut self, embedder: Box<dyn Embedder + Send>) -> Self {
-        self.perception.embedder = embedder;
+        self.perception.detection.embedder = embedder;
         self
     }
 
@@ -181,11 +216,28 @@ impl Pipeline {
 impl Perception {
     /// Stages 2 and 3 of frame `f`, whose stage 1 is `mapped`.
     pub fn process(&mut self, f: &Frame, mapped: Mapped) -> Result<TiresMessage, PipelineError> {
+        let d = self.detection.detect(f, &mapped.mapping)?;
+        self.tires.process(f, mapped, d)
+    }
+
+    /// The two stages, to run apart.
+    pub fn into_parts(self) -> (Detection, TireWork) {
+        (self.detection, self.tires)
+    }
+}
+
+impl TireWork {
+    /// Stage 3 of frame `f`, whose stage 1 is `mapped` and stage 2 `d`:
+    /// the tires of each vehicle, and the message.
+    pub fn process(
+        &mut self,
+        f: &Frame,
+        mapped: Mapped,
+        d: Detected,
+    ) -> Result<TiresMessage, PipelineError> {
         let img = f.image();
-        let mut t = StageTimings {
-            mapping: mapped.mapping_ms,
-            ..StageTimings::default()
-        };
+        let mut t = d.timings;
+        t.mapping += mapped.mapping_ms;
         let mapping = mapped.mapping;
         let mut msg = TiresMessage::new(
             &self.camera.bridge,
@@ -198,22 +250,20 @@ impl Perception {
         msg.gps_ns = stamp.gps_ns;
         msg.sync = stamp.sync;
         msg.gps_sigma_ns = stamp.sigma_ns;
-        if self.skips_models(&img, &mapping, &mut t) {
+        if d.skipped {
             msg.static_deck = true;
             msg.timings_ms = t;
             return Ok(msg);
         }
-        self.track_vehicles(&img, &mut t)?;
-        for v in self.live_vehicles() {
-            if let Some(mut tires) = self.tires.vehicle(&img, &mapping, f.frame, &v, &mut t)? {
+        for v in &d.vehicles {
+            if let Some(mut tires) = self.tires.vehicle(&img, &mapping, f.frame, v, &mut t)? {
                 for tire in &mut tires {
                     tire.time_ns = Some(self.row_time_ns(stamp.gps_ns, tire.pixel[1]));
                 }
-                msg.vehicles.push(self.observation(&v, tires));
+                msg.vehicles.push(self.observation(v, tires));
             }
         }
-        let tracker = &self.tracker;
-        self.tires.retain(|id| tracker.knows(id));
+        self.tires.retain(|id| d.known.contains(&id));
         msg.timings_ms = t;
         Ok(msg)
     }
@@ -223,6 +273,46 @@ impl Perception {
     fn row_time_ns(&self, frame_ns: i64, v: f64) -> i64 {
         let rows = self.camera.height;
         frame_ns.saturating_add(self.camera.sensor.row_offset_ns(v, rows))
+    }
+
+    /// Vehicle `v` with its `tires` as the message carries it (box in
+    /// OpenCV pixels, class by name).
+    fn observation(&self, v: &LiveVehicle, tires: Vec<TireObservation>) -> VehicleObservation {
+        let class = self
+            .classes
+            .get(v.class)
+            .cloned()
+            .unwrap_or_else(|| format!("class{}", v.class));
+        VehicleObservation {
+            track: v.id,
+            class,
+            confidence: v.score,
+            bbox: [
+                v.bbox.x1 - 0.5,
+                v.bbox.y1 - 0.5,
+                v.bbox.x2 - 0.5,
+                v.bbox.y2 - 0.5,
+            ],
+            tires,
+        }
+    }
+}
+
+impl Detection {
+    /// Stage 2 of frame `f` mapped as `mapping`: the motion test while no
+    /// vehicle is tracked, then (unless it skips them) the vehicle model
+    /// and Deep SORT.
+    pub fn detect(&mut self, f: &Frame, mapping: &DeckMapping) -> Result<Detected, DetectError> {
+        let img = f.image();
+        let mut d = Detected::default();
+        if self.skips_models(&img, mapping, &mut d.timings) {
+            d.skipped = true;
+            return Ok(d);
+        }
+        self.track_vehicles(&img, &mut d.timings)?;
+        d.vehicles = self.live_vehicles();
+        d.known = self.tracker.known_ids();
+        Ok(d)
     }
 
     /// Whether this frame skips the models: with the motion gate, while
@@ -280,29 +370,5 @@ impl Perception {
                 velocity: tr.velocity(),
             })
             .collect()
-    }
-
-    /// Vehicle `v` with its `tires` as the message carries it (box in
-    /// OpenCV pixels, class by name).
-    fn observation(&self, v: &LiveVehicle, tires: Vec<TireObservation>) -> VehicleObservation {
-        let class = self
-            .vehicles
-            .layout()
-            .classes
-            .get(v.class)
-            .cloned()
-            .unwrap_or_else(|| format!("class{}", v.class));
-        VehicleObservation {
-            track: v.id,
-            class,
-            confidence: v.score,
-            bbox: [
-                v.bbox.x1 - 0.5,
-                v.bbox.y1 - 0.5,
-                v.bbox.x2 - 0.5,
-                v.bbox.y2 - 0.5,
-            ],
-            tires,
-        }
     }
 }

@@ -209,6 +209,11 @@ impl DeepSort {
         self.tracks.iter().chain(&self.lost).any(|t| t.id == id)
     }
 
+    /// The ids of every track it knows, lost ones included.
+    pub fn known_ids(&self) -> Vec<u64> {
+        self.tracks.iter().chain(&self.lost).map(|t| t.id).collect()
+    }
+
     /// One frame: predict, associate `detections`, update, start and end
     /// tracks. Afterwards each track's `detection` names the detection it
     /// was matched to in this frame, if any.
