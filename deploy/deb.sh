@@ -72,7 +72,8 @@ for bin in deckwatch-node deckwatch-aggregator; do
   esac
 done
 need "$ORT" "$ORT_HINT"
-for f in models/vehicle-det.onnx models/tire-seg.onnx models/README.md \
+for f in models/vehicle-det.onnx models/tire-seg.onnx models/vehicle-det-int8.onnx \
+  models/tire-seg-int8.onnx models/README.md \
   systemd/deckwatch-node@.service systemd/deckwatch-aggregator.service \
   deploy/node.toml deploy/aggregator.toml deploy/SECURITY.md \
   node/README.md aggregator/README.md Cargo.toml; do
@@ -255,7 +256,7 @@ Copyright: $YEARS deckwatch contributors
 License: AGPL-3.0
 Comment: vehicle-det.onnx (YOLOv8n) and tire-seg.onnx (YOLOv8n-seg), trained
  from the YOLOv8 yaml, without pretrained weights, with Ultralytics on the
- project's own simulator images; Ultralytics (AGPL-3.0) marks the models it
+ project's own simulator images, and their int8 copies (*-int8.onnx); Ultralytics (AGPL-3.0) marks the models it
  exports as AGPL-3.0, so they are treated as AGPL-3.0 artefacts. Data,
  training recipe and checksums: /usr/share/doc/deckwatch-node/models.md.gz.
 EOF
@@ -489,6 +490,7 @@ install -m 0644 "$REPO/systemd/deckwatch-node@.service" "$WORK/debian/$P/usr/lib
 install -m 0644 "$REPO/deploy/node.toml" "$WORK/debian/$P/etc/deckwatch/node.toml"
 install -m 0644 "$REPO/$ORT" "$WORK/debian/$P/usr/lib/deckwatch/$ORT_NAME"
 install -m 0644 "$REPO/models/vehicle-det.onnx" "$REPO/models/tire-seg.onnx" \
+  "$REPO/models/vehicle-det-int8.onnx" "$REPO/models/tire-seg-int8.onnx" \
   "$WORK/debian/$P/usr/share/deckwatch/models/"
 write_docs "$P" node/README.md models/README.md models.md deploy/SECURITY.md SECURITY.md
 # ONNX Runtime's notices, where they were kept beside the library (the

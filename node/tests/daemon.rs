@@ -405,7 +405,14 @@ fn the_pi_presets_are_valid_configs_that_change_only_the_budget() {
         let mut p = load(name);
         assert!(p.models.intra_threads > 1, "{name}: more than one core");
         // Everything else is the template's.
+        assert!(
+            p.models.vehicle.to_string_lossy().ends_with("-int8.onnx")
+                && p.models.tire.to_string_lossy().ends_with("-int8.onnx"),
+            "{name}: the int8 models"
+        );
         p.models.intra_threads = template.models.intra_threads;
+        p.models.vehicle = template.models.vehicle.clone();
+        p.models.tire = template.models.tire.clone();
         p.track = template.track;
         p.motion = template.motion;
         p.queue = template.queue.clone();
