@@ -13,7 +13,7 @@
 //! (reflected) around it, where windows at the image's edge read. No frame
 //! allocates: a new frame only advances the stamp that marks tiles current.
 
-use crate::image::{Gray, Rgb};
+use crate::image::{grey_of, Gray, Rgb};
 
 /// Side of a lazily computed tile, level pixels. At 8 a frame of `t07`
 /// camera 4 (72 landmarks) converts 147 k level-0 pixels; at 16, 572 k.
@@ -88,13 +88,6 @@ impl<'a> From<&Rgb<'a>> for Source<'a> {
     }
 }
 
-/// OpenCV's 8-bit RGB to grey: `(R·4899 + G·9617 + B·1868 + 2¹³) >> 14`.
-#[inline]
-fn grey(p: &[u8]) -> u8 {
-    ((u32::from(p[0]) * 4899 + u32::from(p[1]) * 9617 + u32::from(p[2]) * 1868 + (1 << 13)) >> 14)
-        as u8
-}
-
 impl Source<'_> {
     pub fn width(&self) -> usize {
         match self {
@@ -115,7 +108,7 @@ impl Source<'_> {
     pub fn at(&self, x: usize, y: usize) -> u8 {
         match self {
             Source::Gray(g) => g.data[y * g.width + x],
-            Source::Rgb(c) => grey(&c.data[(y * c.width + x) * 3..][..3]),
+            Source::Rgb(c) => grey_of(&c.data[(y * c.width + x) * 3..][..3]),
         }
     }
 
@@ -141,7 +134,7 @@ impl Source<'_> {
                 let s = (y * c.width + x0) * 3;
                 let row = &c.data[s..s + 3 * out.len()];
                 for (o, p) in out.iter_mut().zip(row.chunks_exact(3)) {
-                    *o = grey(p);
+                    *o = grey_of(p);
                 }
             }
         }

@@ -9,4 +9,4 @@ mod pixels;
 
 pub use boxes::{greedy_nms, BoxXyxy, Region};
 pub use mask::Mask;
-pub use pixels::{rgb_to_gray, Gray, Rgb};
+pub use pixels::{grey_of, rgb_to_gray, Gray, Rgb};

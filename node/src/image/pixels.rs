@@ -45,12 +45,17 @@ impl<'a> Gray<'a> {
     }
 }
 
-/// Converts interleaved RGB to grey as OpenCV's `cvtColor(RGB2GRAY)` does
-/// for 8 bits: `(R·4899 + G·9617 + B·1868 + 2¹³) >> 14`.
+/// The grey level of one RGB pixel (`p[..3]`) as OpenCV's
+/// `cvtColor(RGB2GRAY)` computes it for 8 bits:
+/// `(R·4899 + G·9617 + B·1868 + 2¹³) >> 14`.
+#[inline]
+pub fn grey_of(p: &[u8]) -> u8 {
+    ((u32::from(p[0]) * 4899 + u32::from(p[1]) * 9617 + u32::from(p[2]) * 1868 + (1 << 13)) >> 14)
+        as u8
+}
+
+/// Converts interleaved RGB to grey with [`grey_of`].
 pub fn rgb_to_gray(rgb: &[u8], out: &mut Vec<u8>) {
     out.clear();
-    out.extend(rgb.chunks_exact(3).map(|p| {
-        ((u32::from(p[0]) * 4899 + u32::from(p[1]) * 9617 + u32::from(p[2]) * 1868 + (1 << 13))
-            >> 14) as u8
-    }));
+    out.extend(rgb.chunks_exact(3).map(grey_of));
 }
